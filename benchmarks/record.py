@@ -1,0 +1,81 @@
+"""Shared benchmark plumbing: timing with block_until_ready, device facts, JSON records."""
+
+import datetime
+import json
+import os
+import pathlib
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from importlib import metadata
+
+import jax
+
+RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+
+
+def time_fn(fn: Callable, *args, warmup: int = 3, repeats: int = 20) -> dict:
+    """Median / min / max wall seconds of fn(*args) after warm-up; every call is block_until_ready'd."""
+    for _ in range(warmup):
+        jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+
+
+def copy_bandwidth(num_bytes: int = 1 << 28, repeats: int = 20) -> float:
+    """Measured device copy bandwidth in bytes/s (bytes read + bytes written) of a large float32 array."""
+    import jax.numpy as jnp
+
+    x = jnp.ones((num_bytes // 4,), jnp.float32)
+    copy = jax.jit(lambda a: a * 1.0000001)  # a real read + write pass XLA cannot elide
+    t = time_fn(copy, x, repeats=repeats)["median_s"]
+    return 2 * num_bytes / t
+
+
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def hardware() -> dict:
+    dev = jax.devices()[0]
+    return {
+        "platform": dev.platform,
+        "device_kind": dev.device_kind,
+        "device_count": jax.device_count(),
+        "cpu_count": os.cpu_count(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or platform.uname().processor,
+    }
+
+
+def versions() -> dict:
+    names = ["jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "numpy", "mujoco", "mujoco-mjx"]
+    return {"python": platform.python_version(), **{n: _version(n) for n in names}}
+
+
+def write_record(name: str, payload: dict) -> pathlib.Path:
+    """Writes benchmarks/results/<name>_<platform>_<utc>.json and returns its path."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    hw = hardware()
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    kind = hw["device_kind"].replace(" ", "-").lower() if hw["platform"] != "cpu" else "cpu"
+    path = RESULTS / f"{name}_{kind}_{stamp}.json"
+    record = {
+        "benchmark": name,
+        "command": " ".join([pathlib.Path(sys.executable).name, *sys.argv]),
+        "utc": stamp,
+        "hardware": hw,
+        "versions": versions(),
+        **payload,
+    }
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
