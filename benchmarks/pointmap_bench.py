@@ -68,7 +68,8 @@ def main() -> None:
             f"{achieved / 1e9:7.2f} GB/s  ({100 * achieved / bandwidth:5.1f}% of copy {bandwidth / 1e9:.1f} GB/s)"
         )
     path = write_record(
-        "pointmap_bench", {"copy_bandwidth_bytes_per_s": bandwidth, "bytes_per_pixel": BYTES_PER_PIXEL, "rows": rows}
+        "pointmap_bench",
+        {"copy_bandwidth_bytes_per_s": bandwidth, "bytes_per_pixel": BYTES_PER_PIXEL, "rows": rows},
     )
     print(f"wrote {path}")
 

@@ -25,7 +25,12 @@ def time_fn(fn: Callable, *args, warmup: int = 3, repeats: int = 20) -> dict:
         start = time.perf_counter()
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - start)
-    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+    return {
+        "median_s": statistics.median(times),
+        "min_s": min(times),
+        "max_s": max(times),
+        "repeats": repeats,
+    }
 
 
 def copy_bandwidth(num_bytes: int = 1 << 28, repeats: int = 20) -> float:

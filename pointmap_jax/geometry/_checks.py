@@ -19,9 +19,7 @@ def check_trailing(name: str, x, trailing: Sequence[int | None], *, min_ndim: in
 
 def check_floating(name: str, x) -> None:
     if not jnp.issubdtype(jnp.result_type(x), jnp.floating):
-        raise ValueError(
-            f"`{name}` must be a floating-point array (metres / pixels), got dtype {jnp.result_type(x)}."
-        )
+        raise ValueError(f"`{name}` must be a floating-point array (metres / pixels), got dtype {jnp.result_type(x)}.")
 
 
 def broadcast_batch(names: Sequence[str], shapes: Sequence[tuple[int, ...]]) -> tuple[int, ...]:

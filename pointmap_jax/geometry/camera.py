@@ -50,13 +50,9 @@ def mujoco_cam_to_base(
     cam_xpos [..., 3], cam_xmat [..., 3, 3] or [..., 9] (mjData.cam_xpos / cam_xmat);
     base_xpos [..., 3], base_xmat [..., 3, 3] or [..., 9] (mjData.xpos / xmat of the base body).
     """
-    cam_xmat = (
-        jnp.reshape(cam_xmat, (*jnp.shape(cam_xmat)[:-1], 3, 3)) if jnp.shape(cam_xmat)[-1] == 9 else cam_xmat
-    )
+    cam_xmat = jnp.reshape(cam_xmat, (*jnp.shape(cam_xmat)[:-1], 3, 3)) if jnp.shape(cam_xmat)[-1] == 9 else cam_xmat
     base_xmat = (
-        jnp.reshape(base_xmat, (*jnp.shape(base_xmat)[:-1], 3, 3))
-        if jnp.shape(base_xmat)[-1] == 9
-        else base_xmat
+        jnp.reshape(base_xmat, (*jnp.shape(base_xmat)[:-1], 3, 3)) if jnp.shape(base_xmat)[-1] == 9 else base_xmat
     )
     world_from_cam = make_pose(opencv_from_mujoco_rotation(cam_xmat), cam_xpos)
     world_from_base = make_pose(base_xmat, base_xpos)

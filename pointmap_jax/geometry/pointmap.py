@@ -23,9 +23,7 @@ def valid_depth(depth: jax.Array) -> jax.Array:
 
 def _finite_calibration(intrinsics: jax.Array, cam_to_base: jax.Array) -> jax.Array:
     """[...] True where every entry of K and cam_to_base is finite (broken calibration -> all invalid)."""
-    return jnp.all(jnp.isfinite(intrinsics), axis=(-2, -1)) & jnp.all(
-        jnp.isfinite(cam_to_base), axis=(-2, -1)
-    )
+    return jnp.all(jnp.isfinite(intrinsics), axis=(-2, -1)) & jnp.all(jnp.isfinite(cam_to_base), axis=(-2, -1))
 
 
 def pointmap(

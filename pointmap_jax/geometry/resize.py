@@ -32,9 +32,7 @@ def resize_with_pad(images: jax.Array, height: int, width: int) -> jax.Array:
         return images
     resized_h, resized_w, pad_top, pad_left = _resize_geometry(in_h, in_w, height, width)
     batch = images.shape[:-3]
-    resized = jax.image.resize(
-        images.astype(jnp.float32), (*batch, resized_h, resized_w, channels), method="bilinear"
-    )
+    resized = jax.image.resize(images.astype(jnp.float32), (*batch, resized_h, resized_w, channels), method="bilinear")
     if images.dtype == jnp.uint8:
         resized = jnp.round(resized).clip(0, 255).astype(jnp.uint8)
         pad_value = 0
@@ -49,9 +47,7 @@ def resize_with_pad(images: jax.Array, height: int, width: int) -> jax.Array:
     return jnp.pad(resized, pads, constant_values=pad_value)
 
 
-def resize_depth_with_pad(
-    depth: jax.Array, intrinsics: jax.Array, hw: tuple[int, int]
-) -> tuple[jax.Array, jax.Array]:
+def resize_depth_with_pad(depth: jax.Array, intrinsics: jax.Array, hw: tuple[int, int]) -> tuple[jax.Array, jax.Array]:
     """Resizes z-depth [..., H, W] like `resize_with_pad` does RGB, and returns the matching K [..., 3, 3].
 
     Depth is resampled by nearest neighbour (never interpolated across depth edges); padding is 0 (invalid).

@@ -105,9 +105,7 @@ def quat_mul(a: jax.Array, b: jax.Array) -> jax.Array:
 def _skew(v: jax.Array) -> jax.Array:
     x, y, z = jnp.moveaxis(v, -1, 0)
     zero = jnp.zeros_like(x)
-    return jnp.stack(
-        [jnp.stack([zero, -z, y], -1), jnp.stack([z, zero, -x], -1), jnp.stack([-y, x, zero], -1)], -2
-    )
+    return jnp.stack([jnp.stack([zero, -z, y], -1), jnp.stack([z, zero, -x], -1), jnp.stack([-y, x, zero], -1)], -2)
 
 
 def axis_angle_to_mat(rotvec: jax.Array) -> jax.Array:

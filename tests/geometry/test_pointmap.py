@@ -23,9 +23,7 @@ def _scene_depth(k, cam):
 
 def _on_surface_residual(p_base):
     """Distance of base-frame points [..., 3] to the nearest scene surface."""
-    return np.minimum(
-        np.abs(p_base[..., 2] - PLANE_Z), np.abs(np.linalg.norm(p_base - SPHERE_C, axis=-1) - SPHERE_R)
-    )
+    return np.minimum(np.abs(p_base[..., 2] - PLANE_Z), np.abs(np.linalg.norm(p_base - SPHERE_C, axis=-1) - SPHERE_R))
 
 
 def test_unproject_matches_float64_reference():
@@ -125,9 +123,7 @@ def test_broken_calibration_is_invalid_not_nan():
     cam = np.stack([CAM_A, CAM_A])
     cam[1, 0, 3] = np.nan
     k = np.stack([K, K])
-    points, valid = geo.pointmap(
-        depth, jnp.asarray(k, jnp.float32), jnp.asarray(cam, jnp.float32), frame="base"
-    )
+    points, valid = geo.pointmap(depth, jnp.asarray(k, jnp.float32), jnp.asarray(cam, jnp.float32), frame="base")
     assert np.isfinite(np.asarray(points)).all()
     assert np.asarray(valid[0]).all() and not np.asarray(valid[1]).any()
 

@@ -56,9 +56,7 @@ def test_depth_resize_k_tracks_projected_points():
     img = (blob * 2 - 1)[..., None].repeat(3, -1)
     depth = np.where(u < 60, 1.0, 2.5) + 0.001 * v  # a step edge plus a ramp
     out_img = np.asarray(geo.resize_with_pad(jnp.asarray(img, jnp.float32), 64, 64))[..., 0]
-    new_depth, new_k = geo.resize_depth_with_pad(
-        jnp.asarray(depth, jnp.float32), jnp.asarray(k, jnp.float32), (64, 64)
-    )
+    new_depth, new_k = geo.resize_depth_with_pad(jnp.asarray(depth, jnp.float32), jnp.asarray(k, jnp.float32), (64, 64))
     new_depth, new_k = np.asarray(new_depth), np.asarray(new_k, np.float64)
     weights = (out_img + 1) / 2
     weights = np.where(weights > 0.05, weights, 0)

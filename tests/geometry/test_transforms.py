@@ -102,9 +102,7 @@ def test_pose_inverse_compose_transform():
     )
     pts = rng.normal(size=(5, 7, 3))
     got = geo.transform_points(t[:, None], jnp.asarray(pts, jnp.float32))
-    np.testing.assert_allclose(
-        np.asarray(got), np.einsum("bij,bnj->bni", rots, pts) + trans[:, None], atol=1e-5
-    )
+    np.testing.assert_allclose(np.asarray(got), np.einsum("bij,bnj->bni", rots, pts) + trans[:, None], atol=1e-5)
 
 
 def test_jitter_pose_statistics():

@@ -1,0 +1,68 @@
+"""PaliGemma SentencePiece tokenizer with openpi's pi0 and pi0.5 prompt formats.
+
+The PaliGemma model file (`paligemma_tokenizer.model`, 257,152 pieces) is not downloadable from here:
+pass a local path. pi0 format: BOS + text + "\n" (the "start of answer" token). pi0.5 format (state given):
+BOS + "Task: {text}, State: {s0 s1 ...};\nAction: " with each normalised state value discretised into 256
+bins over [-1, 1]. Text is cleaned with strip(), "_" -> " ", "\n" -> " ". Padded with id 0 (mask False) to
+`max_len`; longer prompts are truncated with a warning.
+"""
+
+import logging
+import pathlib
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+STATE_BINS = 256
+
+
+def discretize_state(state: np.ndarray) -> np.ndarray:
+    """Normalised state [S] in [-1, 1] -> bin ids [S] (0..255; values below -1 give -1, as openpi does)."""
+    return np.digitize(state, bins=np.linspace(-1, 1, STATE_BINS + 1)[:-1]) - 1
+
+
+class PaligemmaTokenizer:
+    def __init__(self, model_path: str | pathlib.Path, max_len: int = 48) -> None:
+        import sentencepiece
+
+        path = pathlib.Path(model_path).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"Tokenizer model {path} not found. Copy PaliGemma's `paligemma_tokenizer.model` there "
+                "(it cannot be downloaded by this project)."
+            )
+        self._sp = sentencepiece.SentencePieceProcessor(model_file=str(path))
+        self.max_len = max_len
+
+    @property
+    def vocab_size(self) -> int:
+        return self._sp.vocab_size()
+
+    def prompt_text(self, prompt: str, state: np.ndarray | None = None) -> str:
+        """The exact text that is encoded (after BOS) for this prompt and optional pi0.5 state."""
+        cleaned = prompt.strip().replace("_", " ").replace("\n", " ")
+        if state is None:
+            return cleaned
+        state_str = " ".join(map(str, discretize_state(np.asarray(state))))
+        return f"Task: {cleaned}, State: {state_str};\nAction: "
+
+    def tokenize(self, prompt: str, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """-> (token ids [max_len] int32, mask [max_len] bool)."""
+        text = self.prompt_text(prompt, state)
+        tokens = self._sp.encode(text, add_bos=True)
+        if state is None:
+            tokens = tokens + self._sp.encode("\n")
+        if len(tokens) > self.max_len:
+            log.warning(
+                "Prompt of %d tokens truncated to max_token_len=%d; raise max_token_len in the model config.",
+                len(tokens),
+                self.max_len,
+            )
+            tokens = tokens[: self.max_len]
+        mask = [True] * len(tokens) + [False] * (self.max_len - len(tokens))
+        tokens = tokens + [0] * (self.max_len - len(tokens))
+        return np.asarray(tokens, np.int32), np.asarray(mask, bool)
+
+    def decode(self, tokens: np.ndarray) -> str:
+        return self._sp.decode([int(t) for t in tokens])

@@ -1,0 +1,1 @@
+"""Command-line tools: `python -m pointmap_jax.tools.<name> --help`."""
