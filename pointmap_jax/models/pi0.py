@@ -208,17 +208,21 @@ class Pi0(nnx.Module):
         return tokens, jnp.ones(tokens.shape[:2], bool), jnp.asarray(ar), cond
 
     # -- training ----------------------------------------------------------------------------------------
-    def velocity(self, obs: Observation, x_t: jax.Array, time: jax.Array) -> jax.Array:
-        """One joint prefix+suffix pass: predicted velocity v_t [B, H, action_dim] at (x_t, t)."""
+    def joint_forward(self, obs: Observation, x_t: jax.Array, time: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """One joint prefix+suffix pass -> (final-normed prefix output [B, S, width], v_t [B, H, action_dim])."""
         prefix_tokens, prefix_mask, prefix_ar = self.embed_prefix(obs)
         suffix_tokens, suffix_mask, suffix_ar, cond = self.embed_suffix(obs, x_t, time)
         input_mask = jnp.concatenate([prefix_mask, suffix_mask], axis=1)
         attn_mask = make_attn_mask(input_mask, jnp.concatenate([prefix_ar, suffix_ar]))
         positions = jnp.cumsum(input_mask, axis=1) - 1
-        (_, suffix_out), _ = self.PaliGemma.llm(
+        (prefix_out, suffix_out), _ = self.PaliGemma.llm(
             [prefix_tokens, suffix_tokens], positions, attn_mask, adarms_cond=[None, cond]
         )
-        return self.action_out_proj(suffix_out[:, -x_t.shape[1] :])
+        return prefix_out, self.action_out_proj(suffix_out[:, -x_t.shape[1] :])
+
+    def velocity(self, obs: Observation, x_t: jax.Array, time: jax.Array) -> jax.Array:
+        """Predicted velocity v_t [B, H, action_dim] at (x_t, t)."""
+        return self.joint_forward(obs, x_t, time)[1]
 
     def compute_loss(
         self,

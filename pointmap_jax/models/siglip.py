@@ -97,14 +97,14 @@ def siglip_forward(p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_p
     x = jnp.asarray(images, jnp.float32)
     x = jax.lax.conv_general_dilated(
         x,
-        p["embedding"]["kernel"],
+        p["embedding"]["kernel"].astype(jnp.float32),
         window_strides=(cfg.patch_size, cfg.patch_size),
         padding="VALID",
         dimension_numbers=("NHWC", "HWIO", "NHWC"),
     )
-    x = x + p["embedding"]["bias"]
+    x = x + p["embedding"]["bias"].astype(jnp.float32)
     n, h, w, c = x.shape
-    x = x.reshape(n, h * w, c) + p["pos_embedding"]
+    x = x.reshape(n, h * w, c) + p["pos_embedding"].astype(jnp.float32)
     x = x.astype(dtype)
 
     def body(carry, layer):

@@ -1,0 +1,125 @@
+"""Full-size pi0.5 on one accelerator: sample_actions latency and training-step time / MFU.
+
+    python -m benchmarks.model_bench [--batch 32] [--latency-batch 1] [--num-steps 10] [--repeats 10]
+        [--config pi05|pi0] [--peak-tflops 989]
+
+Randomly initialised weights (timing does not depend on their values), 3 cameras at 224 x 224, bf16
+compute with float32 master weights, AdamW, remat `nothing_saveable`. Inference uses bf16 weights, as
+openpi's policy loader does. MFU = analytic model FLOPs (`models/flops.py`, unit-tested against XLA's cost
+analysis) / step time / peak dense bf16 FLOP/s of the device (H100 SXM datasheet: 989 TFLOP/s).
+"""
+
+import argparse
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from benchmarks.record import time_fn, write_record
+from pointmap_jax.models import flops
+from pointmap_jax.models.observation import Observation
+from pointmap_jax.models.pi0 import Pi0, Pi0Config
+from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig, make_optimizer
+from pointmap_jax.training.train_step import init_train_state, make_train_step
+
+
+def fake_batch(config: Pi0Config, batch: int, key: jax.Array) -> tuple[Observation, jax.Array]:
+    keys = jax.random.split(key, 4)
+    images = {k: jax.random.uniform(keys[0], (batch, 224, 224, 3), minval=-1, maxval=1) for k in config.image_keys}
+    obs = Observation(
+        images=images,
+        image_masks={k: jnp.ones(batch, bool) for k in config.image_keys},
+        state=jax.random.normal(keys[1], (batch, config.action_dim)),
+        tokenized_prompt=jax.random.randint(keys[2], (batch, config.max_token_len), 0, 1000),
+        tokenized_prompt_mask=jnp.arange(config.max_token_len)[None].repeat(batch, 0) < 40,
+    )
+    return obs, jax.random.normal(keys[3], (batch, config.action_horizon, config.action_dim))
+
+
+def bench_latency(config: Pi0Config, batch: int, num_steps: int, repeats: int) -> dict:
+    model = Pi0(config, rngs=nnx.Rngs(0))
+    graphdef, params = nnx.split(model, nnx.Param)
+    params = jax.tree.map(lambda x: x.astype(jnp.bfloat16), params)
+    obs, _ = fake_batch(config, batch, jax.random.key(1))
+
+    @jax.jit
+    def sample(params, obs, rng):
+        return nnx.merge(graphdef, params).sample_actions(rng, obs, num_steps=num_steps)
+
+    timing = time_fn(sample, params, obs, jax.random.key(2), warmup=3, repeats=repeats)
+    del params, model
+    return {"batch": batch, "num_steps": num_steps, **timing, "flops": flops.sample_flops(config, batch, num_steps)}
+
+
+def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: float) -> dict:
+    model = Pi0(config, rngs=nnx.Rngs(0))
+    graphdef, params = nnx.split(model, nnx.Param)
+    del model
+    tx = make_optimizer(OptimizerConfig(), ScheduleConfig())
+    state = init_train_state(params, tx, ema=False)
+    step = jax.jit(make_train_step(graphdef, tx), donate_argnums=0)
+    obs, actions = fake_batch(config, batch, jax.random.key(1))
+    rng = jax.random.key(3)
+
+    holder = {"state": state}
+
+    def run():
+        holder["state"], metrics = step(holder["state"], obs, actions, rng)
+        return metrics["loss"]
+
+    timing = time_fn(run, warmup=2, repeats=repeats)
+    model_flops = flops.train_step_flops(config, batch)
+    achieved = model_flops / timing["median_s"]
+    memory = jax.devices()[0].memory_stats() or {}
+    return {
+        "batch": batch,
+        **timing,
+        "samples_per_s": batch / timing["median_s"],
+        "model_flops_per_step": model_flops,
+        "tflops_per_s": achieved / 1e12,
+        "mfu": achieved / peak_flops,
+        "peak_memory_bytes": memory.get("peak_bytes_in_use"),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default="pi05", choices=("pi05", "pi0"))
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--latency-batch", type=int, default=1)
+    parser.add_argument("--num-steps", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--peak-tflops", type=float, default=989.0, help="device peak dense bf16 TFLOP/s")
+    parser.add_argument("--skip-train", action="store_true")
+    parser.add_argument("--tiny", action="store_true", help="tiny dummy variants: a CPU smoke run of this script")
+    args = parser.parse_args()
+
+    config = Pi0Config(pi05=args.config == "pi05")
+    if args.tiny:
+        config = Pi0Config.from_variants(
+            paligemma_variant="dummy",
+            action_expert_variant="dummy",
+            siglip_variant="dummy/14",
+            pi05=config.pi05,
+            vocab_size=1024,
+        )
+    rows = {"config": args.config, "pi0_config": {k: str(v) for k, v in dataclasses.asdict(config).items()}}
+    rows["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats)
+    print(
+        f"sample_actions batch {args.latency_batch}, {args.num_steps} steps: "
+        f"{rows['latency']['median_s'] * 1e3:.1f} ms (median of {args.repeats})"
+    )
+    if not args.skip_train:
+        rows["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
+        t = rows["train_step"]
+        print(
+            f"train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, {t['samples_per_s']:.1f} samples/s, "
+            f"{t['tflops_per_s']:.0f} TFLOP/s, MFU {100 * t['mfu']:.1f}%, peak mem "
+            f"{(t['peak_memory_bytes'] or 0) / 2**30:.1f} GiB"
+        )
+    print(f"wrote {write_record('model_bench', rows)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Training: configs, sharding, optimizer, train step, checkpoints, weight loading, the train loop."""
