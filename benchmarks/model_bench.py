@@ -1,12 +1,14 @@
 """Full-size pi0.5 on one accelerator: sample_actions latency and training-step time / MFU.
 
     python -m benchmarks.model_bench [--batch 32] [--latency-batch 1] [--num-steps 10] [--repeats 10]
-        [--config pi05|pi0] [--peak-tflops 989]
+        [--config pi05|pi0] [--geometry none pointmap plucker ...] [--peak-tflops 989]
 
 Randomly initialised weights (timing does not depend on their values), 3 cameras at 224 x 224, bf16
 compute with float32 master weights, AdamW, remat `nothing_saveable`. Inference uses bf16 weights, as
 openpi's policy loader does. MFU = analytic model FLOPs (`models/flops.py`, unit-tested against XLA's cost
 analysis) / step time / peak dense bf16 FLOP/s of the device (H100 SXM datasheet: 989 TFLOP/s).
+Each `--geometry` kind (RGB-only `none`, the pointmap tower, the baselines) is measured in the same run.
+Geometry inputs are computed inside the jitted call from depth, K and cam_to_base, as in training.
 """
 
 import argparse
@@ -17,7 +19,9 @@ import jax.numpy as jnp
 from flax import nnx
 
 from benchmarks.record import time_fn, write_record
+from pointmap_jax import geometry as geo
 from pointmap_jax.models import flops
+from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0, Pi0Config
 from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig, make_optimizer
@@ -25,11 +29,18 @@ from pointmap_jax.training.train_step import init_train_state, make_train_step
 
 
 def fake_batch(config: Pi0Config, batch: int, key: jax.Array) -> tuple[Observation, jax.Array]:
-    keys = jax.random.split(key, 4)
-    images = {k: jax.random.uniform(keys[0], (batch, 224, 224, 3), minval=-1, maxval=1) for k in config.image_keys}
+    keys = jax.random.split(key, 5)
+    slots = config.image_keys
+    images = {k: jax.random.uniform(keys[0], (batch, 224, 224, 3), minval=-1, maxval=1) for k in slots}
+    intrinsics = jnp.broadcast_to(jnp.asarray(geo.intrinsics_from_fovy(60.0, 224, 224)), (batch, 3, 3))
+    cam_to_base = jnp.broadcast_to(jnp.eye(4).at[:3, 3].set(jnp.array([-0.5, 0.3, 1.0])), (batch, 4, 4))
     obs = Observation(
         images=images,
-        image_masks={k: jnp.ones(batch, bool) for k in config.image_keys},
+        image_masks={k: jnp.ones(batch, bool) for k in slots},
+        depth={k: jax.random.uniform(keys[4], (batch, 224, 224), minval=0.3, maxval=2.5) for k in slots},
+        intrinsics=dict.fromkeys(slots, intrinsics),
+        cam_to_base=dict.fromkeys(slots, cam_to_base),
+        ee_pos=jnp.zeros((batch, 3)).at[:, 2].set(1.0),
         state=jax.random.normal(keys[1], (batch, config.action_dim)),
         tokenized_prompt=jax.random.randint(keys[2], (batch, config.max_token_len), 0, 1000),
         tokenized_prompt_mask=jnp.arange(config.max_token_len)[None].repeat(batch, 0) < 40,
@@ -91,34 +102,46 @@ def main() -> None:
     parser.add_argument("--num-steps", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--peak-tflops", type=float, default=989.0, help="device peak dense bf16 TFLOP/s")
+    parser.add_argument(
+        "--geometry",
+        nargs="+",
+        default=["none", "pointmap"],
+        choices=("none", "pointmap", "plucker", "plucker_depth", "depth", "pointcloud"),
+    )
     parser.add_argument("--skip-train", action="store_true")
     parser.add_argument("--tiny", action="store_true", help="tiny dummy variants: a CPU smoke run of this script")
     args = parser.parse_args()
 
-    config = Pi0Config(pi05=args.config == "pi05")
+    base = Pi0Config(pi05=args.config == "pi05")
     if args.tiny:
-        config = Pi0Config.from_variants(
-            paligemma_variant="dummy",
-            action_expert_variant="dummy",
-            siglip_variant="dummy/14",
-            pi05=config.pi05,
+        base = Pi0Config.from_variants(
+            paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=base.pi05,
             vocab_size=1024,
-        )
-    rows = {"config": args.config, "pi0_config": {k: str(v) for k, v in dataclasses.asdict(config).items()}}
-    rows["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats)
-    print(
-        f"sample_actions batch {args.latency_batch}, {args.num_steps} steps: "
-        f"{rows['latency']['median_s'] * 1e3:.1f} ms (median of {args.repeats})"
-    )
-    if not args.skip_train:
-        rows["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
-        t = rows["train_step"]
-        print(
-            f"train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, {t['samples_per_s']:.1f} samples/s, "
-            f"{t['tflops_per_s']:.0f} TFLOP/s, MFU {100 * t['mfu']:.1f}%, peak mem "
-            f"{(t['peak_memory_bytes'] or 0) / 2**30:.1f} GiB"
-        )
-    print(f"wrote {write_record('model_bench', rows)}")
+        )  # fmt: skip
+    record = {"config": args.config, "batch": args.batch, "latency_batch": args.latency_batch, "kinds": {}}
+    path = None
+    for kind in args.geometry:
+        geometry = GeometryConfig(kind, fusion="concat" if kind == "pointcloud" else "add")
+        config = dataclasses.replace(base, geometry=geometry)
+        row = {"geometry": dataclasses.asdict(geometry)}
+        row["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats)
+        print(f"[{kind}] sample_actions batch {args.latency_batch}, {args.num_steps} steps: "
+              f"{row['latency']['median_s'] * 1e3:.1f} ms (median of {args.repeats})", flush=True)  # fmt: skip
+        if not args.skip_train:
+            try:
+                row["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
+            except Exception as err:  # an OOM at this batch is a result to record, not a crash
+                row["train_step"] = {"batch": args.batch, "error": f"{type(err).__name__}: {str(err)[:500]}"}
+                print(f"[{kind}] train step failed: {row['train_step']['error']}", flush=True)
+            else:
+                t = row["train_step"]
+                print(f"[{kind}] train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, "
+                      f"{t['samples_per_s']:.1f} samples/s, {t['tflops_per_s']:.0f} TFLOP/s, "
+                      f"MFU {100 * t['mfu']:.1f}%, peak mem {(t['peak_memory_bytes'] or 0) / 2**30:.1f} GiB",
+                      flush=True)  # fmt: skip
+        record["kinds"][kind] = row
+        path = write_record("model_bench", record, path)  # rewritten after each kind: partial runs keep results
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -67,13 +67,13 @@ def versions() -> dict:
     return {"python": platform.python_version(), **{n: _version(n) for n in names}}
 
 
-def write_record(name: str, payload: dict) -> pathlib.Path:
-    """Writes benchmarks/results/<name>_<platform>_<utc>.json and returns its path."""
+def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> pathlib.Path:
+    """Writes benchmarks/results/<name>_<device>_<utc>.json (or overwrites `path`) and returns its path."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     hw = hardware()
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
     kind = hw["device_kind"].replace(" ", "-").lower() if hw["platform"] != "cpu" else "cpu"
-    path = RESULTS / f"{name}_{kind}_{stamp}.json"
+    path = path or RESULTS / f"{name}_{kind}_{stamp}.json"
     record = {
         "benchmark": name,
         "command": " ".join([pathlib.Path(sys.executable).name, *sys.argv]),

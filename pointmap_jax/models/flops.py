@@ -48,18 +48,46 @@ def _suffix_proj_flops(config: Pi0Config, horizon: int) -> int:
     return flops
 
 
+def geometry_tokens_per_camera(config: Pi0Config) -> int:
+    """Extra prefix tokens per camera: only with fusion='concat'."""
+    geo = config.geometry
+    if not geo.enabled or geo.fusion != "concat":
+        return 0
+    return geo.pointcloud_tokens if geo.kind == "pointcloud" else config.siglip.num_tokens
+
+
+def geometry_encoder_flops(config: Pi0Config, num_images: int) -> int:
+    geo = config.geometry
+    if not geo.enabled:
+        return 0
+    if geo.kind == "pointcloud":
+        h = geo.pointcloud_hidden
+        per_point = 2 * (3 * (h // 2) + (h // 2) * h)
+        return num_images * (geo.num_points * per_point + 2 * h * geo.pointcloud_tokens * config.paligemma.width)
+    channels = {"pointmap": 3, "plucker": 6, "plucker_depth": 7, "depth": 1}[geo.kind]
+    size = config.siglip.image_size
+    proj = 0 if channels == 3 else num_images * 2 * size * size * channels * 3
+    return proj + siglip_flops(config.siglip, config.paligemma.width, num_images)
+
+
 def prefix_len(config: Pi0Config) -> int:
-    return len(config.image_keys) * config.siglip.num_tokens + config.max_token_len
+    per_camera = config.siglip.num_tokens + geometry_tokens_per_camera(config)
+    return len(config.image_keys) * per_camera + config.max_token_len
 
 
 def suffix_len(config: Pi0Config) -> int:
     return config.action_horizon + (0 if config.pi05 else 1)
 
 
+def _vision_flops(config: Pi0Config) -> int:
+    cameras = len(config.image_keys)
+    return siglip_flops(config.siglip, config.paligemma.width, cameras) + geometry_encoder_flops(config, cameras)
+
+
 def forward_flops(config: Pi0Config, batch: int) -> int:
     """One joint prefix + suffix forward (the training loss), per batch."""
     pre, suf = prefix_len(config), suffix_len(config)
-    vision = siglip_flops(config.siglip, config.paligemma.width, len(config.image_keys))
+    vision = _vision_flops(config)
     llm = gemma_flops((config.paligemma, config.action_expert), (pre, suf), pre + suf, (False, config.pi05))
     return batch * (vision + llm + _suffix_proj_flops(config, config.action_horizon))
 
@@ -71,7 +99,7 @@ def train_step_flops(config: Pi0Config, batch: int) -> int:
 def sample_flops(config: Pi0Config, batch: int, num_steps: int = 10) -> int:
     """sample_actions: the prefix pass once, then `num_steps` suffix passes over the cached prefix."""
     pre, suf = prefix_len(config), suffix_len(config)
-    vision = siglip_flops(config.siglip, config.paligemma.width, len(config.image_keys))
+    vision = _vision_flops(config)
     prefill = gemma_flops((config.paligemma, config.action_expert), (pre, 0), pre)
     step = gemma_flops((config.paligemma, config.action_expert), (0, suf), pre + suf, (False, config.pi05))
     return batch * (vision + prefill + num_steps * (step + _suffix_proj_flops(config, config.action_horizon)))

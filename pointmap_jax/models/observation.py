@@ -6,6 +6,8 @@ Geometry inputs (per slot depth, intrinsics, cam_to_base; ee_pos) are optional a
 configs; they are raw calibration, never precomputed pointmaps.
 """
 
+from collections.abc import Mapping
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -66,3 +68,61 @@ class Observation:
             cam_to_base=nested.get("cam_to_base"),
             ee_pos=None if "ee_pos" not in nested else jnp.asarray(nested["ee_pos"]),
         )
+
+
+def observation_from_cameras(
+    cameras: Mapping[str, Mapping[str, jax.Array]],
+    slots: Mapping[str, str | None],
+    *,
+    state: jax.Array,
+    tokenized_prompt: jax.Array | None = None,
+    tokenized_prompt_mask: jax.Array | None = None,
+    ee_pos: jax.Array | None = None,
+) -> Observation:
+    """Builds an Observation from named cameras, mapping camera names to the model's image slots.
+
+    cameras: {camera name: {"rgb": [B, H, W, 3] uint8 or float in [-1, 1], "depth": [B, H, W] metres,
+    "intrinsics": [B, 3, 3], "cam_to_base": [B, 4, 4], optional "mask": [B] bool}}.
+    slots: {slot: camera name or None}, e.g. {"base_0_rgb": "agentview_left", "left_wrist_0_rgb": "wrist",
+    "right_wrist_0_rgb": "agentview_right"}. A slot whose camera is None or absent gets a black image, zero
+    (invalid) depth, identity calibration and mask False; a camera that no slot names is an error.
+    """
+    named = {name for name in slots.values() if name is not None}
+    unknown = sorted(set(cameras) - named)
+    if unknown:
+        raise ValueError(
+            f"Cameras {unknown} are not mapped to any image slot (slots: {dict(slots)}); add them to the config's "
+            "camera-to-slot mapping or drop them from the observation."
+        )
+    if not cameras:
+        raise ValueError("observation_from_cameras needs at least one camera.")
+    first = next(iter(cameras.values()))
+    batch, height, width = first["rgb"].shape[:3]
+    images, masks, depth, intrinsics, extrinsics = {}, {}, {}, {}, {}
+    for slot, name in slots.items():
+        cam = cameras.get(name) if name is not None else None
+        if cam is None:
+            images[slot] = -jnp.ones((batch, height, width, 3), jnp.float32)
+            masks[slot] = jnp.zeros(batch, bool)
+            depth[slot] = jnp.zeros((batch, height, width), jnp.float32)
+            intrinsics[slot] = jnp.broadcast_to(jnp.eye(3), (batch, 3, 3))
+            extrinsics[slot] = jnp.broadcast_to(jnp.eye(4), (batch, 4, 4))
+            continue
+        rgb = jnp.asarray(cam["rgb"])
+        images[slot] = rgb.astype(jnp.float32) / 255.0 * 2.0 - 1.0 if rgb.dtype == jnp.uint8 else rgb
+        masks[slot] = jnp.asarray(cam.get("mask", jnp.ones(batch, bool)), bool)
+        for out, field in ((depth, "depth"), (intrinsics, "intrinsics"), (extrinsics, "cam_to_base")):
+            if field in cam:
+                out[slot] = jnp.asarray(cam[field], jnp.float32)
+    has_geometry = all(slot in depth for slot in slots)
+    return Observation(
+        images=images,
+        image_masks=masks,
+        state=jnp.asarray(state),
+        tokenized_prompt=tokenized_prompt,
+        tokenized_prompt_mask=tokenized_prompt_mask,
+        depth=depth if has_geometry else None,
+        intrinsics=intrinsics if has_geometry else None,
+        cam_to_base=extrinsics if has_geometry else None,
+        ee_pos=ee_pos,
+    )

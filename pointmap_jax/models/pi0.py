@@ -13,8 +13,9 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pointmap_jax.geometry import resize_with_pad
+from pointmap_jax.geometry import resize_with_pad, sample_point_cloud
 from pointmap_jax.models import params as P
+from pointmap_jax.models.geometry_encoders import GeometryConfig, geometry_input, make_geometry_encoder
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
 from pointmap_jax.models.observation import IMAGE_KEYS, IMAGE_RESOLUTION, Observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig, decode_variant
@@ -40,6 +41,7 @@ class Pi0Config:
     remat_policy: str | None = "nothing_saveable"
     discrete_state_input: bool | None = None
     image_keys: tuple[str, ...] = IMAGE_KEYS
+    geometry: GeometryConfig = GeometryConfig()
 
     def __post_init__(self) -> None:
         if self.max_token_len is None:
@@ -162,6 +164,72 @@ class Pi0(nnx.Module):
             self.action_time_mlp_in = nnx.Linear(2 * width, width, rngs=rngs)
             self.action_time_mlp_out = nnx.Linear(width, width, rngs=rngs)
         self.action_out_proj = nnx.Linear(width, config.action_dim, rngs=rngs)
+        geometry = config.geometry
+        if geometry.enabled:
+            encoder = make_geometry_encoder(
+                geometry, config.siglip, config.paligemma.width, dtype=config.dtype,
+                remat_policy=config.remat_policy, rngs=rngs,
+            )  # fmt: skip
+            setattr(self, geometry.tower_name, encoder)
+            if geometry.init == "rgb":
+                self.init_geometry_from_rgb()
+
+    # -- geometry ----------------------------------------------------------------------------------------
+    @property
+    def geometry_encoder(self) -> nnx.Module | None:
+        name = self.config.geometry.tower_name
+        return None if name is None else getattr(self, name)
+
+    def init_geometry_from_rgb(self) -> list[str]:
+        """Copies the RGB SigLIP tower's parameters (head included) into the geometry tower (paths mirror
+        `PaliGemma/img/...`); extra geometry parameters (a 1x1 input conv) keep their init. Call it again
+        after loading RGB weights from openpi or PaliGemma. Returns the copied relative paths."""
+        encoder = self.geometry_encoder
+        if encoder is None or self.config.geometry.kind == "pointcloud":
+            return []
+        targets = dict(P.iter_params(encoder))
+        copied = []
+        for path, param in P.iter_params(self.PaliGemma.img):
+            value = P.param_value(param)
+            if not isinstance(value, jax.ShapeDtypeStruct):
+                value = jnp.array(value, copy=True)  # distinct buffers: the train step donates both
+            P.set_param_value(targets[path], value)
+            copied.append(path)
+        return copied
+
+    def geometry_inputs(self, obs: Observation) -> dict[str, tuple[jax.Array, jax.Array]]:
+        """Per image slot, the encoder input at model resolution: (channels [B, 224, 224, C], valid [B, 224, 224]).
+
+        Computed from the observation's raw depth, intrinsics, cam_to_base (and ee_pos) -- never precomputed.
+        """
+        cfg = self.config.geometry
+        for field in ("depth", "intrinsics", "cam_to_base"):
+            given = getattr(obs, field) or {}
+            missing = [k for k in self.config.image_keys if k not in given]
+            if missing:
+                raise ValueError(
+                    f"Geometry kind {cfg.kind!r} needs Observation.{field} for every image slot; missing: {missing}. "
+                    "A camera without depth is given with zero depth and mask False."
+                )
+        if cfg.kind != "depth" and cfg.uses_ee and obs.ee_pos is None:
+            raise ValueError(f"Geometry kind {cfg.kind!r} with frame='ee' needs Observation.ee_pos [B, 3].")
+        return {
+            k: geometry_input(cfg, obs.depth[k], obs.intrinsics[k], obs.cam_to_base[k], obs.ee_pos, IMAGE_RESOLUTION)
+            for k in self.config.image_keys
+        }
+
+    def _geometry_tokens(self, obs: Observation, key: jax.Array) -> list[jax.Array]:
+        """Per slot, the geometry tokens [B, T_g, width] (one batched encoder call over all slots)."""
+        cfg, keys = self.config.geometry, self.config.image_keys
+        inputs = self.geometry_inputs(obs)
+        channels = jnp.concatenate([inputs[k][0] for k in keys], axis=0)
+        if cfg.kind == "pointcloud":
+            valid = jnp.concatenate([inputs[k][1] for k in keys], axis=0)
+            points, mask = sample_point_cloud(channels, valid, cfg.num_points, key)
+            tokens = self.geometry_encoder(points, mask)
+        else:
+            tokens = self.geometry_encoder(channels)
+        return list(jnp.split(tokens, len(keys), axis=0))
 
     # -- prefix: images + prompt -------------------------------------------------------------------------
     def embed_images(self, obs: Observation) -> list[jax.Array]:
@@ -171,12 +239,28 @@ class Pi0(nnx.Module):
         tokens = self.PaliGemma.img(stacked)
         return list(jnp.split(tokens, len(keys), axis=0))
 
-    def embed_prefix(self, obs: Observation) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def embed_cameras(self, obs: Observation, geometry_key: jax.Array | None = None) -> list[list[jax.Array]]:
+        """Per image slot, its token blocks in prefix order: [rgb (+ geometry if fused by add)] or, with
+        fusion='concat', [rgb, geometry]. geometry_key drives point-cloud sampling (default: fixed)."""
+        rgb = self.embed_images(obs)
+        cfg = self.config.geometry
+        if not cfg.enabled:
+            return [[t] for t in rgb]
+        key = jax.random.key(0) if geometry_key is None else geometry_key
+        geom = self._geometry_tokens(obs, key)
+        if cfg.fusion == "add":
+            return [[r + g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]
+        return [[r, g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]
+
+    def embed_prefix(
+        self, obs: Observation, geometry_key: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
         """-> tokens [B, S, width], input mask [B, S], ar mask [S] (all False: bidirectional prefix)."""
         tokens, masks = [], []
-        for key, image_tokens in zip(self.config.image_keys, self.embed_images(obs), strict=True):
-            tokens.append(image_tokens)
-            masks.append(jnp.repeat(obs.image_masks[key][:, None], image_tokens.shape[1], axis=1))
+        for key, blocks in zip(self.config.image_keys, self.embed_cameras(obs, geometry_key), strict=True):
+            for block in blocks:
+                tokens.append(block)
+                masks.append(jnp.repeat(obs.image_masks[key][:, None], block.shape[1], axis=1))
         if obs.tokenized_prompt is not None:
             tokens.append(self.PaliGemma.llm.embed(obs.tokenized_prompt))
             masks.append(obs.tokenized_prompt_mask)
@@ -208,9 +292,11 @@ class Pi0(nnx.Module):
         return tokens, jnp.ones(tokens.shape[:2], bool), jnp.asarray(ar), cond
 
     # -- training ----------------------------------------------------------------------------------------
-    def joint_forward(self, obs: Observation, x_t: jax.Array, time: jax.Array) -> tuple[jax.Array, jax.Array]:
+    def joint_forward(
+        self, obs: Observation, x_t: jax.Array, time: jax.Array, geometry_key: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
         """One joint prefix+suffix pass -> (final-normed prefix output [B, S, width], v_t [B, H, action_dim])."""
-        prefix_tokens, prefix_mask, prefix_ar = self.embed_prefix(obs)
+        prefix_tokens, prefix_mask, prefix_ar = self.embed_prefix(obs, geometry_key)
         suffix_tokens, suffix_mask, suffix_ar, cond = self.embed_suffix(obs, x_t, time)
         input_mask = jnp.concatenate([prefix_mask, suffix_mask], axis=1)
         attn_mask = make_attn_mask(input_mask, jnp.concatenate([prefix_ar, suffix_ar]))
@@ -220,9 +306,11 @@ class Pi0(nnx.Module):
         )
         return prefix_out, self.action_out_proj(suffix_out[:, -x_t.shape[1] :])
 
-    def velocity(self, obs: Observation, x_t: jax.Array, time: jax.Array) -> jax.Array:
+    def velocity(
+        self, obs: Observation, x_t: jax.Array, time: jax.Array, geometry_key: jax.Array | None = None
+    ) -> jax.Array:
         """Predicted velocity v_t [B, H, action_dim] at (x_t, t)."""
-        return self.joint_forward(obs, x_t, time)[1]
+        return self.joint_forward(obs, x_t, time, geometry_key)[1]
 
     def compute_loss(
         self,
@@ -236,7 +324,7 @@ class Pi0(nnx.Module):
         """Flow-matching loss per element [B, H]. noise [B, H, D] and time [B] may be given explicitly;
         otherwise noise ~ N(0, I) and t ~ Beta(1.5, 1) * 0.999 + 0.001 from rng (openpi's recipe)."""
         obs = preprocess_observation(obs, self.config.image_keys)
-        _, noise_rng, time_rng = jax.random.split(rng, 3)
+        geometry_rng, noise_rng, time_rng = jax.random.split(rng, 3)
         if noise is None:
             noise = jax.random.normal(noise_rng, actions.shape)
         if time is None:
@@ -244,13 +332,15 @@ class Pi0(nnx.Module):
         t = time[..., None, None]
         x_t = t * noise + (1 - t) * actions
         u_t = noise - actions
-        v_t = self.velocity(obs, x_t, time)
+        v_t = self.velocity(obs, x_t, time, geometry_rng)
         return jnp.mean(jnp.square(v_t - u_t), axis=-1)
 
     # -- inference ---------------------------------------------------------------------------------------
-    def prefill(self, obs: Observation) -> tuple[tuple[jax.Array, jax.Array], jax.Array]:
+    def prefill(
+        self, obs: Observation, geometry_key: jax.Array | None = None
+    ) -> tuple[tuple[jax.Array, jax.Array], jax.Array]:
         """Runs the prefix through the LLM expert once -> (kv_cache (k, v) [L, B, S, K, H], prefix mask [B, S])."""
-        prefix_tokens, prefix_mask, prefix_ar = self.embed_prefix(obs)
+        prefix_tokens, prefix_mask, prefix_ar = self.embed_prefix(obs, geometry_key)
         positions = jnp.cumsum(prefix_mask, axis=1) - 1
         _, kv_cache = self.PaliGemma.llm([prefix_tokens, None], positions, make_attn_mask(prefix_mask, prefix_ar))
         return kv_cache, prefix_mask
@@ -264,7 +354,7 @@ class Pi0(nnx.Module):
         dt = -1.0 / num_steps
         if noise is None:
             noise = jax.random.normal(rng, (batch, self.config.action_horizon, self.config.action_dim))
-        kv_cache, prefix_mask = self.prefill(obs)
+        kv_cache, prefix_mask = self.prefill(obs, None if rng is None else jax.random.fold_in(rng, 1))
 
         def step(carry):
             x_t, time = carry

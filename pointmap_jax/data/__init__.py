@@ -1,0 +1,1 @@
+"""Data: dataset schema and I/O, loader, transforms, normalisation statistics, importers."""

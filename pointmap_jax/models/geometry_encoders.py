@@ -1,0 +1,182 @@
+"""Geometry inputs of the model and their encoders (paper §2-4 and its baselines), all inside jit.
+
+Per camera slot, from raw depth [B, H, W] (metres), intrinsics [B, 3, 3], cam_to_base [B, 4, 4] and
+ee_pos [B, 3], at model resolution (depth resized like the RGB image, K adjusted to match):
+
+| kind            | input per pixel                                | encoder                                   |
+| --------------- | ---------------------------------------------- | ----------------------------------------- |
+| `pointmap`      | P_EE or P_base (3 ch, `normalize_pointmap`)    | SigLIP tower (RGB architecture)           |
+| `plucker`       | ray direction d, moment m / scale (6 ch)       | learnable 1x1 conv 6 -> 3, SigLIP tower   |
+| `plucker_depth` | Plücker + depth / depth_scale_m (7 ch)         | learnable 1x1 conv 7 -> 3, SigLIP tower   |
+| `depth`         | depth / depth_scale_m (1 ch)                   | learnable 1x1 conv 1 -> 3, SigLIP tower   |
+| `pointcloud`    | `num_points` valid pixels' points per camera   | shared-MLP set encoder, max-pooled        |
+
+Invalid pixels (no depth, broken calibration) are exactly 0 in every channel: the "no geometry" value.
+With `init="rgb"` a SigLIP geometry tower starts as a copy of the RGB tower (including its projection head).
+`fusion="add"` sums each camera's geometry tokens onto its RGB tokens (no new tokens); `fusion="concat"`
+appends them to the prefix after that camera's RGB tokens (point clouds can only concat).
+"""
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from pointmap_jax import geometry as geo
+from pointmap_jax.models import params as P
+from pointmap_jax.models.siglip import SigLIP, SiglipConfig
+
+Kind = Literal["none", "pointmap", "plucker", "plucker_depth", "depth", "pointcloud"]
+
+# Top-level parameter subtree of each kind (mirrors `PaliGemma/img/...` for the SigLIP towers).
+TOWER_NAMES = {
+    "pointmap": "PointmapTower",
+    "plucker": "PluckerTower",
+    "plucker_depth": "PluckerDepthTower",
+    "depth": "DepthTower",
+    "pointcloud": "PointCloudEncoder",
+}
+_IN_CHANNELS = {"pointmap": 3, "plucker": 6, "plucker_depth": 7, "depth": 1}
+
+
+@dataclasses.dataclass(frozen=True)
+class GeometryConfig:
+    """Which geometry the model sees and how it is fused. The normalisation constants are fixed per
+    checkpoint (they are written to its assets): points and Plücker moments as clip(x / scale_m, -clip, clip),
+    depth as clip(depth / depth_scale_m, 0, clip)."""
+
+    kind: Kind = "none"
+    frame: Literal["ee", "base"] = "ee"
+    fusion: Literal["add", "concat"] = "add"
+    init: Literal["rgb", "scratch"] = "rgb"
+    scale_m: float = geo.POINTMAP_SCALE_M
+    clip: float = geo.POINTMAP_CLIP
+    depth_scale_m: float = 2.0
+    num_points: int = 1024
+    pointcloud_tokens: int = 8
+    pointcloud_hidden: int = 256
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("none", *TOWER_NAMES):
+            raise ValueError(f"GeometryConfig.kind must be one of {['none', *TOWER_NAMES]}, got {self.kind!r}.")
+        if self.frame not in ("ee", "base"):
+            raise ValueError(f"GeometryConfig.frame must be 'ee' or 'base', got {self.frame!r}.")
+        if self.fusion not in ("add", "concat"):
+            raise ValueError(f"GeometryConfig.fusion must be 'add' or 'concat', got {self.fusion!r}.")
+        if self.init not in ("rgb", "scratch"):
+            raise ValueError(f"GeometryConfig.init must be 'rgb' or 'scratch', got {self.init!r}.")
+        if self.kind == "pointcloud" and self.fusion != "concat":
+            raise ValueError("GeometryConfig: kind='pointcloud' produces set tokens and needs fusion='concat'.")
+
+    @property
+    def enabled(self) -> bool:
+        return self.kind != "none"
+
+    @property
+    def tower_name(self) -> str | None:
+        return TOWER_NAMES.get(self.kind)
+
+    @property
+    def uses_ee(self) -> bool:
+        return self.kind in ("pointmap", "pointcloud") and self.frame == "ee"
+
+    def new_params_regex(self) -> str | None:
+        """Paths that an openpi checkpoint cannot provide (initialised as configured when loading)."""
+        return None if not self.enabled else f"{self.tower_name}/.*"
+
+    def assets(self) -> dict:
+        """The conventions a checkpoint must carry so that serving computes the same inputs."""
+        return {
+            **dataclasses.asdict(self),
+            "depth_units": "metres (z-depth along the optical axis)",
+            "camera_frame": "OpenCV (+x right, +y down, +z forward)",
+            "extrinsics": "cam_to_base 4x4",
+            "pixel_convention": "pixel (row i, col j) has (u, v) = (j, i), integer coordinates at centres",
+        }
+
+
+def geometry_input(
+    cfg: GeometryConfig,
+    depth: jax.Array,
+    intrinsics: jax.Array,
+    cam_to_base: jax.Array,
+    ee_pos: jax.Array | None,
+    hw: tuple[int, int],
+) -> tuple[jax.Array, jax.Array]:
+    """One camera slot's dense geometry input at model resolution -> (channels [B, h, w, C], valid [B, h, w]).
+
+    Depth is resized with nearest-neighbour + pad (`resize_depth_with_pad`) and K adjusted, exactly like the
+    RGB image's resize_with_pad, before anything is unprojected.
+    """
+    depth, k = geo.resize_depth_with_pad(depth.astype(jnp.float32), intrinsics.astype(jnp.float32), hw)
+    cam_to_base = cam_to_base.astype(jnp.float32)
+    frame = cfg.frame if cfg.kind in ("pointmap", "pointcloud") else "base"
+    points, valid = geo.pointmap(depth, k, cam_to_base, ee_pos if frame == "ee" else None, frame=frame)
+    if cfg.kind in ("pointmap", "pointcloud"):
+        return geo.normalize_pointmap(points, valid, scale=cfg.scale_m, clip=cfg.clip), valid
+    depth_channel = jnp.where(valid, jnp.clip(depth / cfg.depth_scale_m, 0.0, cfg.clip), 0.0)[..., None]
+    if cfg.kind == "depth":
+        return depth_channel, valid
+    rays = geo.plucker_rays(k, cam_to_base, *hw)
+    calib_ok = jnp.all(jnp.isfinite(k), axis=(-2, -1)) & jnp.all(jnp.isfinite(cam_to_base), axis=(-2, -1))
+    rays = jnp.concatenate([rays[..., :3], jnp.clip(rays[..., 3:] / cfg.scale_m, -cfg.clip, cfg.clip)], axis=-1)
+    rays = jnp.where(calib_ok[:, None, None, None], jnp.nan_to_num(rays), 0.0)
+    if cfg.kind == "plucker":
+        return rays, jnp.broadcast_to(calib_ok[:, None, None], rays.shape[:-1])
+    return jnp.concatenate([rays, depth_channel], axis=-1), valid
+
+
+class SiglipGeometryTower(SigLIP):
+    """A SigLIP tower of the RGB tower's architecture (same leaf paths as `PaliGemma/img/...`), with a
+    learnable 1x1 conv `input_proj` (C -> 3) in front when the input does not have 3 channels."""
+
+    def __init__(self, kind: str, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, rngs) -> None:
+        super().__init__(siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
+        channels = _IN_CHANNELS[kind]
+        if channels != 3:
+            self.input_proj = P.ParamGroup(
+                kernel=P.init(jax.nn.initializers.lecun_normal(), rngs, (channels, 3)), bias=P.zeros((3,))
+            )
+
+    def __call__(self, inputs: jax.Array) -> jax.Array:
+        """inputs [N, 224, 224, C] -> tokens [N, 256, out_width]."""
+        x = inputs.astype(jnp.float32)
+        if hasattr(self, "input_proj"):
+            proj = self.input_proj
+            x = x @ P.param_value(proj.kernel).astype(jnp.float32) + P.param_value(proj.bias).astype(jnp.float32)
+        return super().__call__(x)
+
+
+class PointCloudEncoder(nnx.Module):
+    """PointNet-style set encoder: shared MLP per point (3 -> hidden/2 -> hidden), masked max-pool over the
+    camera's points, then a linear map to `num_tokens` tokens of the LLM width."""
+
+    def __init__(self, cfg: GeometryConfig, out_width: int, *, rngs: nnx.Rngs) -> None:
+        hidden, lecun = cfg.pointcloud_hidden, jax.nn.initializers.lecun_normal()
+        self.num_tokens, self.out_width = cfg.pointcloud_tokens, out_width
+        self.Dense_0 = P.ParamGroup(kernel=P.init(lecun, rngs, (3, hidden // 2)), bias=P.zeros((hidden // 2,)))
+        self.Dense_1 = P.ParamGroup(kernel=P.init(lecun, rngs, (hidden // 2, hidden)), bias=P.zeros((hidden,)))
+        self.head = P.ParamGroup(
+            kernel=P.init(lecun, rngs, (hidden, cfg.pointcloud_tokens * out_width)),
+            bias=P.zeros((cfg.pointcloud_tokens * out_width,)),
+        )
+
+    def __call__(self, points: jax.Array, mask: jax.Array) -> jax.Array:
+        """points [N, M, 3] (normalised), mask [N, M] -> tokens [N, num_tokens, out_width] (float32)."""
+        p = P.module_arrays(self)
+        x = jax.nn.gelu(points @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"])
+        x = jax.nn.gelu(x @ p["Dense_1"]["kernel"] + p["Dense_1"]["bias"])
+        pooled = jnp.max(jnp.where(mask[..., None], x, -jnp.inf), axis=1)
+        pooled = jnp.where(jnp.any(mask, axis=1)[:, None], pooled, 0.0)  # a camera with no valid point
+        tokens = pooled @ p["head"]["kernel"] + p["head"]["bias"]
+        return tokens.reshape(points.shape[0], self.num_tokens, self.out_width)
+
+
+def make_geometry_encoder(
+    cfg: GeometryConfig, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, rngs: nnx.Rngs
+) -> nnx.Module:
+    if cfg.kind == "pointcloud":
+        return PointCloudEncoder(cfg, out_width, rngs=rngs)
+    return SiglipGeometryTower(cfg.kind, siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
