@@ -15,8 +15,8 @@ from flax import nnx
 
 from pointmap_jax.geometry import resize_with_pad, sample_point_cloud
 from pointmap_jax.models import params as P
-from pointmap_jax.models.geometry_encoders import GeometryConfig, geometry_input, make_geometry_encoder
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
+from pointmap_jax.models.geometry_encoders import GeometryConfig, geometry_input, make_geometry_encoder
 from pointmap_jax.models.observation import IMAGE_KEYS, IMAGE_RESOLUTION, Observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig, decode_variant
 

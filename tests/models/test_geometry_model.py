@@ -29,11 +29,11 @@ EE = np.array([0.45, 0.02, 1.1])
 
 def _scene_obs(batch: int, rng: np.random.Generator, cams=(CAM_A, CAM_B, CAM_A), ks=None) -> Observation:
     ks = ks if ks is not None else [np.broadcast_to(K, (batch, 3, 3))] * 3
-    depth = {
-        slot: jnp.asarray(np.stack([ref.render_depth(k[b], c, H, W, PLANE_Z, SPHERE_C, SPHERE_R) for b in range(batch)]),
-                          jnp.float32)
-        for slot, c, k in zip(IMAGE_KEYS, cams, ks, strict=True)
-    }  # fmt: skip
+
+    def render(k, cam):
+        return np.stack([ref.render_depth(k[b], cam, H, W, PLANE_Z, SPHERE_C, SPHERE_R) for b in range(batch)])
+
+    depth = {slot: jnp.asarray(render(k, c), jnp.float32) for slot, c, k in zip(IMAGE_KEYS, cams, ks, strict=True)}
     return Observation(
         images={k: jnp.asarray(rng.uniform(-1, 1, (batch, H, W, 3)), jnp.float32) for k in IMAGE_KEYS},
         image_masks={k: jnp.asarray([True] * batch) for k in IMAGE_KEYS},
@@ -129,7 +129,7 @@ def test_variant_trains_samples_and_gets_gradients_everywhere(geometry):
     assert dead == ["['PaliGemma']['llm']['final_norm']['scale'].value"], f"no gradient reaches {dead}"
     assert any(geometry.tower_name in k for k in flat)
     # the prefix grows only with concat fusion, and the FLOP formula knows by how much
-    tokens, mask, _ = model.embed_prefix(obs)
+    tokens, _, _ = model.embed_prefix(obs)
     assert tokens.shape[1] == flops.prefix_len(config)
 
 
