@@ -14,6 +14,7 @@ from flax import nnx
 
 from pointmap_jax.models import lora as lora_lib
 from pointmap_jax.models import params as P
+from pointmap_jax.models.sharding_hints import constrain_batch
 
 PALIGEMMA_VOCAB_SIZE = 257_152
 BIG_NEG = -2.3819763e38  # openpi's mask value
@@ -149,6 +150,7 @@ def _attention(xs, layer, configs, positions, mask, kv_cache):
 
 
 def _block(xs, layer, configs, positions, mask, adarms_cond, kv_cache):
+    xs = [None if x is None else constrain_batch(x) for x in xs]
     pre, gates = [], []
     for i, x in enumerate(xs):
         if x is None:

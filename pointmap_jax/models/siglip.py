@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pointmap_jax.models import params as P
+from pointmap_jax.models.sharding_hints import constrain_batch
 
 # (width, depth, mlp_dim, num_heads) per big_vision variant; "dummy" is the tiny tower of the openpi
 # fixtures (big_vision "mu" with depth 2).
@@ -73,6 +74,7 @@ def _dense(x: jax.Array, kernel: jax.Array, bias: jax.Array, dtype) -> jax.Array
 
 def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype) -> jax.Array:
     """One pre-LN block: x + MHA(LN(x)); x + MLP(LN(x)). x [N, T, W] in `dtype`."""
+    x = constrain_batch(x)
     attn = p["MultiHeadDotProductAttention_0"]
     y = layer_norm(x, p["LayerNorm_0"]["scale"], p["LayerNorm_0"]["bias"], dtype)
     q, k, v = (

@@ -1,0 +1,206 @@
+"""Named training configs: one registry, `get_config(name)`, `python train.py <name> [--field=value ...]`.
+
+Each config is a function whose docstring states the command, the hardware it was sized for, the expected
+time and the expected result (where known). Edit a copy of one of these to start a new experiment.
+"""
+
+import dataclasses
+import difflib
+from collections.abc import Callable
+
+from pointmap_jax.models.gemma import GemmaConfig
+from pointmap_jax.models.geometry_encoders import GeometryConfig
+from pointmap_jax.models.pi0 import Pi0Config
+from pointmap_jax.models.siglip import decode_variant
+from pointmap_jax.training.config import (
+    CheckpointConfig,
+    DataConfig,
+    LoggingConfig,
+    ShardingConfig,
+    TrainConfig,
+    WeightsConfig,
+)
+from pointmap_jax.training.optimizer import ScheduleConfig
+
+_REGISTRY: dict[str, Callable[[], TrainConfig]] = {}
+
+
+def register(fn: Callable[[], TrainConfig]) -> Callable[[], TrainConfig]:
+    if fn.__name__ in _REGISTRY:
+        raise ValueError(f"config {fn.__name__!r} registered twice")
+    _REGISTRY[fn.__name__] = fn
+    return fn
+
+
+def names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def describe(name: str) -> str:
+    return (_REGISTRY[name].__doc__ or "").strip()
+
+
+def get_config(name: str) -> TrainConfig:
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, _REGISTRY, n=3, cutoff=0.5)
+        hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise ValueError(f"Unknown config {name!r}.{hint} Known configs: {', '.join(names())}.")
+    config = _REGISTRY[name]()
+    if config.name != name:
+        raise ValueError(f"config function {name!r} returned a TrainConfig named {config.name!r}")
+    return config
+
+
+# -- model building blocks ----------------------------------------------------------------------------------
+TINY_MODEL = Pi0Config.from_variants(
+    paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=True,
+    action_dim=8, action_horizon=10, max_token_len=16, vocab_size=1024, dtype="float32",
+)  # fmt: skip
+# ~30M parameters: trains the kitchen tasks in minutes on one GPU (research-fidelity studies).
+SMALL_MODEL = Pi0Config(
+    pi05=True, action_dim=32, action_horizon=50, max_token_len=64,
+    paligemma=GemmaConfig(512, 8, 2048, 8, 1, 64), action_expert=GemmaConfig(256, 8, 1024, 8, 1, 64),
+    siglip=decode_variant("S/14"), vocab_size=257_152,
+)  # fmt: skip
+PI05 = Pi0Config(pi05=True, action_horizon=50)
+KITCHEN_H50 = DataConfig(
+    kind="rlds", path="data/kitchen_h50", image_size=128, norm_stats="data/kitchen_h50/norm_stats.json"
+)
+POINTMAP_EE = GeometryConfig("pointmap", frame="ee", fusion="add", init="rgb")
+
+
+def _paper_pi05(name: str, geometry: GeometryConfig, **overrides) -> TrainConfig:
+    """The paper's main recipe: openpi pi0.5 init, AdamW peak 1e-4, cosine with 5% warmup, bf16, batch 64,
+    20k steps, chunk 50."""
+    return TrainConfig(
+        name=name,
+        model=dataclasses.replace(PI05, geometry=geometry),
+        data=KITCHEN_H50,
+        weights=WeightsConfig("openpi", "data/openpi/pi05_base"),
+        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=20_000, decay_lr=1e-5),
+        batch_size=64,
+        num_train_steps=20_000,
+        **overrides,
+    )
+
+
+def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
+    """The controlled studies: base PaliGemma init, action expert from scratch, 30k steps."""
+    return TrainConfig(
+        name=name,
+        model=dataclasses.replace(PI05, geometry=geometry),
+        data=KITCHEN_H50,
+        weights=WeightsConfig("paligemma", "data/paligemma/pt_224.npz"),
+        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=30_000, decay_lr=1e-5),
+        batch_size=64,
+        num_train_steps=30_000,
+    )
+
+
+# -- registry -----------------------------------------------------------------------------------------------
+@register
+def debug() -> TrainConfig:
+    """Tiny pi0.5 on the synthetic calibrated RGB-D generator; the README's main job.
+
+    Command: `python train.py debug --exp-name smoke` (then `--resume`). Hardware: 2-core CPU.
+    Expected: ~1 min of compile + steps; loss falls from ~2 to below ~1.5; writes checkpoints at steps 5 and 10.
+    """
+    return TrainConfig(
+        name="debug",
+        model=TINY_MODEL,
+        data=DataConfig(kind="synthetic", image_size=64, num_examples=64),
+        schedule=ScheduleConfig(peak_lr=3e-3, warmup_steps=2, decay_steps=10, decay_lr=3e-4),
+        checkpoint=CheckpointConfig(save_interval=5, keep_period=None, max_to_keep=2),
+        logging=LoggingConfig(log_interval=1),
+        batch_size=8,
+        num_train_steps=10,
+    )
+
+
+@register
+def debug_pointmap() -> TrainConfig:
+    """`debug` with the EE-frame pointmap tower (init from the RGB tower, element-wise add).
+
+    Command: `python train.py debug_pointmap --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1.5 min.
+    """
+    base = debug()
+    return dataclasses.replace(base, name="debug_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE))
+
+
+@register
+def pi05_kitchen_rgb() -> TrainConfig:
+    """pi0.5 RGB baseline, the paper's recipe on the 24 kitchen tasks (H50, low jitter).
+
+    Command: `python train.py pi05_kitchen_rgb --exp-name run1` (needs data/openpi/pi05_base and the
+    kitchen_h50 dataset). Hardware: 1 H100 80 GB (or FSDP over several). Paper: 55.3% average success.
+    """
+    return _paper_pi05("pi05_kitchen_rgb", GeometryConfig())
+
+
+@register
+def pi05_kitchen_pointmap() -> TrainConfig:
+    """pi0.5 + EE-frame pointmap tower (the paper's method), same recipe as pi05_kitchen_rgb.
+
+    Command: `python train.py pi05_kitchen_pointmap --exp-name run1`. Hardware: 1 H100 80 GB (or FSDP).
+    Paper: 62.9% average success (Doors 90.0, Drawers 90.0, Coffee 58.0, PnP 52.8, Turn 53.4).
+    """
+    return _paper_pi05("pi05_kitchen_pointmap", POINTMAP_EE)
+
+
+@register
+def pi05_kitchen_ocvla() -> TrainConfig:
+    """OC-VLA baseline: RGB pi0.5 with delta actions expressed in the left third-person camera's frame.
+
+    Command: `python train.py pi05_kitchen_ocvla --exp-name run1`. Hardware: 1 H100. Paper: 56.3%.
+    """
+    config = _paper_pi05("pi05_kitchen_ocvla", GeometryConfig())
+    return dataclasses.replace(config, data=dataclasses.replace(config.data, action_frame="camera"))
+
+
+def _register_controlled(name: str, geometry: GeometryConfig, doc: str) -> None:
+    def make() -> TrainConfig:
+        return _controlled(name, geometry)
+
+    make.__name__ = name
+    make.__doc__ = (
+        f"{doc}\n\nControlled study (base PaliGemma init, expert from scratch, 30k steps, batch 64). Command: "
+        f"`python train.py {name} --exp-name run1` (needs data/paligemma/pt_224.npz and kitchen_h50). "
+        "Hardware: 1 H100 80 GB."
+    )
+    register(make)
+
+
+for _name, _geometry, _doc in [
+    ("paligemma_kitchen_rgb", GeometryConfig(), "RGB only. Paper: 27.9%."),
+    ("paligemma_kitchen_plucker", GeometryConfig("plucker"), "RGB + Plücker rays (KYC). Paper: 28.7%."),
+    ("paligemma_kitchen_plucker_depth", GeometryConfig("plucker_depth"), "RGB + Plücker + depth. Paper: 31.6%."),
+    ("paligemma_kitchen_pointmap_base", GeometryConfig("pointmap", frame="base"), "Base-frame pointmap. Paper: 34.7%."),
+    ("paligemma_kitchen_pointmap_ee", POINTMAP_EE, "EE-frame pointmap. Paper: 36.9% fixed, 36.6% randomised."),
+    ("paligemma_kitchen_pointmap_concat", GeometryConfig("pointmap", fusion="concat"), "Pointmap, concat. 30.7%."),
+    ("paligemma_kitchen_pointcloud_mlp", GeometryConfig("pointcloud", fusion="concat"), "Point cloud MLP. 24.2%."),
+]:
+    _register_controlled(_name, _geometry, _doc)
+
+
+def _register_small(name: str, geometry: GeometryConfig) -> None:
+    def make() -> TrainConfig:
+        return TrainConfig(
+            name=name,
+            model=dataclasses.replace(SMALL_MODEL, geometry=geometry),
+            data=KITCHEN_H50,
+            schedule=ScheduleConfig(peak_lr=3e-4, warmup_fraction=0.05, decay_steps=5_000, decay_lr=3e-5),
+            sharding=ShardingConfig(),
+            batch_size=64,
+            num_train_steps=5_000,
+        )
+
+    make.__name__ = name
+    make.__doc__ = (
+        f"Small (~{'30M'}) pi0.5-style model from scratch, {geometry.kind} input, for fast research-fidelity "
+        f"studies. Command: `python train.py {name} --exp-name run1`. Hardware: 1 H100; minutes per run."
+    )
+    register(make)
+
+
+for _name, _geometry in [("small_kitchen_rgb", GeometryConfig()), ("small_kitchen_pointmap", POINTMAP_EE)]:
+    _register_small(_name, _geometry)

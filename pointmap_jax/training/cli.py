@@ -1,0 +1,31 @@
+"""`python train.py <config> [--field=value ...] --exp-name NAME [--resume | --overwrite]`."""
+
+import logging
+import sys
+
+import tyro
+
+import configs
+from pointmap_jax.training.config import TrainConfig
+
+
+def parse(argv: list[str]) -> TrainConfig:
+    """Selects a named config by the first positional argument, then applies field overrides (tyro)."""
+    if not argv or argv[0].startswith("-"):
+        raise SystemExit(
+            "usage: python train.py <config> [--field=value ...] --exp-name NAME [--resume | --overwrite]\n"
+            f"configs: {', '.join(configs.names())}"
+        )
+    try:
+        base = configs.get_config(argv[0])
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    return tyro.cli(TrainConfig, default=base, args=argv[1:], description=configs.describe(argv[0]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    from pointmap_jax.training.train_loop import train
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    config = parse(sys.argv[1:] if argv is None else argv)
+    train(config)

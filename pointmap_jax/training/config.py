@@ -1,0 +1,117 @@
+"""TrainConfig: the complete, frozen description of a training run (model, data, optimisation, sharding,
+checkpointing, logging). Named instances live in the `configs` package registry."""
+
+import dataclasses
+import pathlib
+from typing import Literal
+
+from pointmap_jax.models.pi0 import Pi0Config
+from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig
+
+KITCHEN_CAMERA_SLOTS = (
+    ("base_0_rgb", "agentview_left"),
+    ("left_wrist_0_rgb", "wrist"),
+    ("right_wrist_0_rgb", "agentview_right"),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Where training samples come from and how cameras map to the model's image slots.
+
+    kind="synthetic": a deterministic in-memory generator (calibrated RGB-D scenes with a learnable action
+    signal) for smoke runs and tests. kind="rlds": an RLDS/TFDS dataset directory at `path`.
+    """
+
+    kind: Literal["synthetic", "rlds"] = "synthetic"
+    path: str | None = None
+    camera_slots: tuple[tuple[str, str | None], ...] = KITCHEN_CAMERA_SLOTS
+    image_size: int = 96
+    num_examples: int = 256
+    norm_stats: str | None = None
+    action_frame: Literal["base", "camera"] = "base"
+    action_frame_camera: str = "agentview_left"
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class WeightsConfig:
+    """Initial weights: none (random), an openpi checkpoint (`params` dir or the dir holding it), or a
+    big_vision PaliGemma npz. New geometry subtrees are filled as GeometryConfig.init says."""
+
+    kind: Literal["none", "openpi", "paligemma"] = "none"
+    path: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ShardingConfig:
+    """Mesh (data, fsdp) over all devices; parameter/optimizer rules are ordered (regex, rule) pairs, the
+    first regex that `re.search`es a leaf's '/'-path wins. Rules: "fsdp" (shard the largest axis divisible
+    by the fsdp size, if the array is >= min_size_mbytes and >= 2-D) or "replicate"."""
+
+    fsdp_devices: int = 1
+    rules: tuple[tuple[str, str], ...] = ((r".*", "fsdp"),)
+    min_size_mbytes: float = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointConfig:
+    """enabled=False runs without writing checkpoints (benchmarks); such a run cannot be resumed."""
+
+    enabled: bool = True
+    base_dir: str = "checkpoints"
+    save_interval: int = 1_000
+    keep_period: int | None = 5_000
+    max_to_keep: int = 1
+    async_save: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class LoggingConfig:
+    log_interval: int = 100
+    wandb: bool = False
+    wandb_project: str = "pointmap_jax"
+    save_camera_views: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    name: str
+    model: Pi0Config = Pi0Config()
+    data: DataConfig = DataConfig()
+    weights: WeightsConfig = WeightsConfig()
+    optimizer: OptimizerConfig = OptimizerConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
+    sharding: ShardingConfig = ShardingConfig()
+    checkpoint: CheckpointConfig = CheckpointConfig()
+    logging: LoggingConfig = LoggingConfig()
+    exp_name: str | None = None
+    batch_size: int = 32
+    num_train_steps: int = 30_000
+    accum_steps: int = 1
+    ema_decay: float | None = None
+    freeze: Literal["none", "lora", "rgb_tower", "new_subtrees"] = "none"
+    seed: int = 42
+    resume: bool = False
+    overwrite: bool = False
+    peak_tflops_per_device: float = 989.0
+
+    @property
+    def run_dir(self) -> pathlib.Path:
+        if not self.exp_name:
+            raise ValueError("--exp-name is required: it names the run directory under checkpoint.base_dir.")
+        return pathlib.Path(self.checkpoint.base_dir) / self.name / self.exp_name
+
+    def trainable(self):
+        """Predicate on '/'-joined parameter paths: True for parameters the optimizer updates."""
+        geometry_root = self.model.geometry.tower_name
+        if self.freeze == "none":
+            return lambda path: True
+        if self.freeze == "lora":
+            frozen = self.model.freeze_filter()
+            return lambda path: not frozen(path)
+        if self.freeze == "rgb_tower":
+            return lambda path: not path.startswith("PaliGemma/img/")
+        if geometry_root is None:
+            raise ValueError("freeze='new_subtrees' needs a geometry tower (model.geometry.kind != 'none').")
+        return lambda path: path.startswith(geometry_root + "/")

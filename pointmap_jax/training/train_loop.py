@@ -1,0 +1,214 @@
+"""The training loop behind `python train.py <config>`: validate, build the mesh and sharded state, load
+weights, resume, then step / log / checkpoint until num_train_steps."""
+
+import dataclasses
+import json
+import logging
+import math
+import pathlib
+import time
+
+import jax
+import numpy as np
+import tqdm
+from flax import nnx
+
+from pointmap_jax.data import normalize as norm
+from pointmap_jax.data.loader import Loader
+from pointmap_jax.data.synthetic import SyntheticKitchen
+from pointmap_jax.models import flops
+from pointmap_jax.models.observation import Observation
+from pointmap_jax.models.pi0 import Pi0
+from pointmap_jax.training import sharding
+from pointmap_jax.training.checkpoints import Checkpointer, prepare_run_dir
+from pointmap_jax.training.config import TrainConfig
+from pointmap_jax.training.optimizer import make_optimizer
+from pointmap_jax.training.train_step import TrainState, init_train_state, make_train_step
+from pointmap_jax.training.weights import load_initial_weights
+
+log = logging.getLogger(__name__)
+
+
+class TrainingError(RuntimeError):
+    """A run stopped on purpose (non-finite loss or gradient); the last good checkpoint is kept."""
+
+
+def validate(config: TrainConfig) -> None:
+    """Every check that can fail before compilation, with a message that says what to do."""
+    devices = jax.device_count()
+    if config.batch_size % devices:
+        raise ValueError(
+            f"batch_size={config.batch_size} is not divisible by the {devices} devices; use a multiple of {devices} "
+            "(or fewer devices)."
+        )
+    if (config.batch_size // jax.process_count()) % config.accum_steps:
+        raise ValueError(f"batch_size per process must be divisible by accum_steps={config.accum_steps}.")
+    if config.batch_size // config.accum_steps % devices:
+        raise ValueError(f"each microbatch (batch_size / accum_steps) must be divisible by the {devices} devices.")
+    if config.resume and config.overwrite:
+        raise ValueError("--resume and --overwrite are mutually exclusive.")
+    _ = config.run_dir  # requires exp_name
+    data = config.data
+    if data.kind == "rlds":
+        if not data.path or not pathlib.Path(data.path).exists():
+            raise FileNotFoundError(
+                f"Dataset not found at {data.path!r}. Produce it with the kitchen demo collector or point "
+                "--data.path at an RLDS/TFDS dataset directory."
+            )
+        raise NotImplementedError(
+            "Reading RLDS datasets lands with the dataset module; train on data.kind='synthetic' meanwhile."
+        )
+    if data.norm_stats is not None and not pathlib.Path(data.norm_stats).is_file():
+        raise FileNotFoundError(f"Normalisation stats {data.norm_stats} not found; compute them for the dataset first.")
+    if config.weights.kind != "none" and (not config.weights.path or not pathlib.Path(config.weights.path).exists()):
+        raise FileNotFoundError(
+            f"Initial weights {config.weights.path!r} ({config.weights.kind}) not found; download or copy them "
+            "there, or pass --weights.kind none."
+        )
+
+
+def make_dataset(config: TrainConfig):
+    """The dataset and its normalisation stats (computed from the data when no stats file is configured)."""
+    model = config.model
+    dataset = SyntheticKitchen(
+        config.data.num_examples, image_size=config.data.image_size, horizon=model.action_horizon,
+        prompt_len=model.max_token_len, seed=config.data.seed,
+    )  # fmt: skip
+    if config.data.norm_stats is not None:
+        stats = norm.load_norm_stats(config.data.norm_stats)
+    else:
+        samples = [dataset[i] for i in range(len(dataset))]
+        stats = {
+            "state": norm.compute_stats(np.stack([s["state"] for s in samples])),
+            "actions": norm.compute_stats(np.concatenate([s["actions"] for s in samples])),
+        }
+    for problem in norm.check_stats(stats):
+        log.warning("norm stats: %s", problem)
+    return dataset, stats
+
+
+def _camera_views_png(batch: dict, model: Pi0, path: pathlib.Path) -> None:
+    """First batch's camera views (up to 4 examples): RGB row, and the pointmap as a colour image."""
+    from PIL import Image
+
+    slots = model.config.image_keys
+    rows = [np.concatenate([batch[f"image/{k}"][i] for k in slots], axis=1) for i in range(min(4, len(batch["state"])))]
+    if model.config.geometry.kind == "pointmap":
+        obs = Observation.from_dict({k: v for k, v in batch.items() if k != "actions"})
+        inputs = model.geometry_inputs(jax.tree.map(lambda x: x[:4], obs))
+        size = rows[0].shape[0]
+        for i in range(len(rows)):
+            colour = [
+                np.asarray(jax.image.resize((inputs[k][0][i] + 1) * 127.5, (size, size, 3), "nearest")).astype(np.uint8)
+                for k in slots
+            ]
+            rows[i] = np.concatenate([rows[i], np.concatenate(colour, axis=1)], axis=0)
+    Image.fromarray(np.concatenate(rows, axis=0)).save(path)
+
+
+def train(config: TrainConfig) -> list[dict]:
+    """Runs the configured training; returns the logged metric records."""
+    validate(config)
+    run_dir = config.run_dir
+    is_main = jax.process_index() == 0
+    resume = prepare_run_dir(run_dir, resume=config.resume, overwrite=config.overwrite) if is_main else config.resume
+    mesh = sharding.make_mesh(config.sharding)
+    dataset, stats = make_dataset(config)
+    loader = Loader(
+        dataset, global_batch=config.batch_size, seed=config.seed, process_index=jax.process_index(),
+        process_count=jax.process_count(), camera_slots=config.data.camera_slots, stats=stats,
+        quantile=config.model.pi05, action_dim=config.model.action_dim,
+        action_frame_camera=config.data.action_frame_camera if config.data.action_frame == "camera" else None,
+    )  # fmt: skip
+
+    with jax.set_mesh(mesh):
+        model = Pi0(config.model, rngs=nnx.Rngs(config.seed))
+        weight_summary = load_initial_weights(model, config.weights)
+        graphdef, params = nnx.split(model, nnx.Param)
+        del model
+        param_shardings = sharding.tree_shardings(params, mesh, config.sharding)
+        params = jax.device_put(params, param_shardings)
+        trainable = config.trainable()
+        tx = make_optimizer(config.optimizer, config.schedule, trainable, params)
+        abstract = jax.eval_shape(lambda p: init_train_state(p, tx, config.ema_decay is not None), params)
+        state_shardings = sharding.tree_shardings(abstract, mesh, config.sharding)
+        state = jax.jit(lambda p: init_train_state(p, tx, config.ema_decay is not None), out_shardings=state_shardings)(
+            params
+        )
+        del params
+
+        checkpointer = Checkpointer(run_dir, config.checkpoint)
+        start = 0
+        if resume:
+            target = jax.tree.map(
+                lambda a, s: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=s), abstract, state_shardings
+            )
+            state, _ = checkpointer.restore(target)
+            start = int(state.step)
+            log.info("resumed from step %d of %s", start, run_dir)
+
+        step_fn = make_train_step(graphdef, tx, ema_decay=config.ema_decay, accum_steps=config.accum_steps)
+
+        def jitted_step(state: TrainState, batch: dict, rng: jax.Array):
+            obs = Observation.from_dict({k: v for k, v in batch.items() if k != "actions"})
+            return step_fn(state, obs, batch["actions"], rng)
+
+        batch_sh, repl = sharding.batch_sharding(mesh), sharding.replicated(mesh)
+        train_step = jax.jit(
+            jitted_step, in_shardings=(state_shardings, batch_sh, repl), out_shardings=(state_shardings, repl),
+            donate_argnums=0,
+        )  # fmt: skip
+        rng = jax.random.key(config.seed)
+        schedule = config.schedule.create()
+        step_flops = flops.train_step_flops(config.model, config.batch_size)
+        assets = {
+            "norm_stats": {k: v.to_json() for k, v in stats.items()},
+            "norm_stats_quantile": config.model.pi05,
+            "geometry": config.model.geometry.assets(),
+            "camera_slots": [list(x) for x in config.data.camera_slots],
+            "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
+            "weights": weight_summary,
+        }
+        metrics_path = run_dir / "metrics.jsonl"
+        records: list[dict] = []
+        last_log = time.perf_counter()
+        pbar = tqdm.tqdm(range(start, config.num_train_steps), initial=start, total=config.num_train_steps,
+                         disable=not is_main, desc=config.name, dynamic_ncols=True)  # fmt: skip
+        for step in pbar:
+            local = loader.batch(step)
+            if step == start and is_main and config.logging.save_camera_views:
+                _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
+            state, info = train_step(state, sharding.put_batch(local, mesh), rng)
+            loss = float(info["loss"])
+            grad_norm = float(info["grad_norm"])
+            if not (math.isfinite(loss) and math.isfinite(grad_norm)):
+                checkpointer.close()
+                raise TrainingError(
+                    f"Non-finite {'loss' if not math.isfinite(loss) else 'gradient norm'} at step {step} "
+                    f"(loss {loss}, grad norm {grad_norm}); stopped. The last good checkpoint in {run_dir} is "
+                    f"step {checkpointer.latest_step()}. Check the norm stats (near-constant dims) and the LR."
+                )
+            done = step + 1
+            if done % config.logging.log_interval == 0 or done == config.num_train_steps:
+                now = time.perf_counter()
+                steps_timed = done - (records[-1]["step"] if records else start)
+                dt = (now - last_log) / max(steps_timed, 1)
+                last_log = now
+                record = {
+                    "step": done, "loss": loss, "grad_norm": grad_norm, "param_norm": float(info["param_norm"]),
+                    "learning_rate": float(schedule(step)), "seconds_per_step": dt,
+                    "samples_per_s": config.batch_size / dt,
+                    "tflops_per_device": step_flops / dt / jax.device_count() / 1e12,
+                    "mfu": step_flops / dt / jax.device_count() / (config.peak_tflops_per_device * 1e12),
+                }  # fmt: skip
+                records.append(record)
+                if is_main:
+                    with metrics_path.open("a") as f:
+                        f.write(json.dumps(record) + "\n")
+                    pbar.set_postfix(loss=f"{loss:.4f}", lr=f"{record['learning_rate']:.2e}")
+            if config.checkpoint.enabled and (
+                done % config.checkpoint.save_interval == 0 or done == config.num_train_steps
+            ):
+                checkpointer.save(done, state, assets)
+        checkpointer.close()
+    return records
