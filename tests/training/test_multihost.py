@@ -32,7 +32,7 @@ def _run(tmp_path, processes: int, local_devices: int) -> dict:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
-        )  # fmt: skip
+        )
         for i in range(processes)
     ]
     logs = [p.communicate(timeout=600)[0] for p in procs]

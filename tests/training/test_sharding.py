@@ -50,9 +50,12 @@ def test_full_size_pointmap_shardings_match_golden():
 
 def test_rules_first_match_wins_and_size_threshold():
     mesh = sharding.make_mesh(ShardingConfig(fsdp_devices=4))
-    tree = {"a": {"big": jax.ShapeDtypeStruct((1024, 2048), jnp.float32)},
-            "b": {"big": jax.ShapeDtypeStruct((1024, 2048), jnp.float32)},
-            "c": {"small": jax.ShapeDtypeStruct((8, 8), jnp.float32), "odd": jax.ShapeDtypeStruct((1023, 2047), jnp.float32)}}  # fmt: skip
+    big, small, odd = ((1024, 2048), (8, 8), (1023, 2047))
+    tree = {
+        "a": {"big": jax.ShapeDtypeStruct(big, jnp.float32)},
+        "b": {"big": jax.ShapeDtypeStruct(big, jnp.float32)},
+        "c": {"small": jax.ShapeDtypeStruct(small, jnp.float32), "odd": jax.ShapeDtypeStruct(odd, jnp.float32)},
+    }
     cfg = ShardingConfig(fsdp_devices=4, rules=((r"^a/", "replicate"), (r".*", "fsdp")))
     specs = {
         path_str(k): tuple(s.spec)
