@@ -50,6 +50,18 @@ def test_debug_trains_and_writes_checkpoints(uninterrupted):
     assert "PaliGemma/llm/layers/attn/q_einsum/w" in params and "time_mlp_in/kernel" in params
 
 
+def test_export_writes_openpi_layout(uninterrupted, tmp_path):
+    from pointmap_jax.tools.export import export
+
+    base, _ = uninterrupted
+    out = export(base / "debug" / "t" / "10", tmp_path / "exported")
+    stats = json.loads((out / "assets" / "kitchen" / "norm_stats.json").read_text())
+    assert set(stats["norm_stats"]["actions"]) == {"mean", "std", "q01", "q99"}
+    got = openpi_io.flatten(openpi_io.load_openpi_params(out))
+    want = openpi_io.flatten(openpi_io.load_openpi_params(base / "debug" / "t" / "10"))
+    assert sorted(got) == sorted(want) and all(np.array_equal(got[k], want[k]) for k in want)
+
+
 def test_resume_is_bitwise_identical(uninterrupted, tmp_path):
     base, records = uninterrupted
     run = tmp_path / "debug" / "t"
