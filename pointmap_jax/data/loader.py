@@ -44,8 +44,8 @@ def to_model_batch(
 
     Keys: image/<slot> uint8 [B, H, W, 3], image_mask/<slot>, depth/<slot> [B, H, W] metres,
     intrinsics/<slot> [B, 3, 3], cam_to_base/<slot> [B, 4, 4], ee_pos [B, 3], state [B, action_dim],
-    tokenized_prompt(_mask) [B, L], actions [B, H, action_dim]. A slot whose camera is absent gets zeros and
-    mask False. With action_frame_camera, actions are rotated into that camera's frame (OC-VLA) first.
+    tokenized_prompt(_mask) [B, L], and (when the samples have them) actions [B, H, action_dim]. A slot whose
+    camera is absent gets zeros and mask False. With action_frame_camera, actions are rotated into that camera's frame (OC-VLA) first.
     """
     first = samples[0]["cameras"]
     batch: dict[str, np.ndarray] = {}
@@ -68,19 +68,22 @@ def to_model_batch(
                 else:
                     batch[f"{key}/{slot}"] = np.zeros(shape, dtype)
         batch[f"image_mask/{slot}"] = np.full(len(samples), present)
-    actions = np.stack([s["actions"] for s in samples]).astype(np.float32)
-    if action_frame_camera is not None:
-        cams = np.stack([s["cameras"][action_frame_camera]["cam_to_base"] for s in samples])
-        actions = np.asarray(actions_to_camera_frame(actions, cams))
     state = np.stack([s["state"] for s in samples]).astype(np.float32)
     if stats is not None:
         state = norm.normalize(state, stats["state"], quantile=quantile)
-        actions = norm.normalize(actions, stats["actions"], quantile=quantile)
-    if state.shape[-1] > action_dim or actions.shape[-1] > action_dim:
-        raise ValueError(f"state/action dims ({state.shape[-1]}, {actions.shape[-1]}) exceed the model's action_dim "
-                         f"{action_dim}; raise model.action_dim.")  # fmt: skip
+    if state.shape[-1] > action_dim:
+        raise ValueError(f"state dim {state.shape[-1]} exceeds the model's action_dim {action_dim}.")
     batch["state"] = np.pad(state, ((0, 0), (0, action_dim - state.shape[-1]))).astype(np.float32)
-    batch["actions"] = np.pad(actions, ((0, 0), (0, 0), (0, action_dim - actions.shape[-1]))).astype(np.float32)
+    if "actions" in samples[0]:  # training; inference samples carry no actions
+        actions = np.stack([s["actions"] for s in samples]).astype(np.float32)
+        if action_frame_camera is not None:
+            cams = np.stack([s["cameras"][action_frame_camera]["cam_to_base"] for s in samples])
+            actions = np.asarray(actions_to_camera_frame(actions, cams))
+        if stats is not None:
+            actions = norm.normalize(actions, stats["actions"], quantile=quantile)
+        if actions.shape[-1] > action_dim:
+            raise ValueError(f"action dim {actions.shape[-1]} exceeds the model's action_dim {action_dim}.")
+        batch["actions"] = np.pad(actions, ((0, 0), (0, 0), (0, action_dim - actions.shape[-1]))).astype(np.float32)
     batch["ee_pos"] = np.stack([s["ee_pos"] for s in samples]).astype(np.float32)
     batch["tokenized_prompt"] = np.stack([s["tokenized_prompt"] for s in samples]).astype(np.int32)
     batch["tokenized_prompt_mask"] = np.stack([s["tokenized_prompt_mask"] for s in samples]).astype(bool)

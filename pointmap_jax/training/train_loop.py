@@ -166,6 +166,17 @@ def train(config: TrainConfig) -> list[dict]:
             "norm_stats_quantile": config.model.pi05,
             "geometry": config.model.geometry.assets(),
             "camera_slots": [list(x) for x in config.data.camera_slots],
+            "model": {
+                "action_horizon": config.model.action_horizon,
+                "max_token_len": config.model.max_token_len,
+                "discrete_state_input": config.model.discrete_state_input,
+                "image_keys": list(config.model.image_keys),
+            },
+            "data": {
+                "image_size": config.data.image_size,
+                "action_frame": config.data.action_frame,
+                "action_frame_camera": config.data.action_frame_camera,
+            },
             "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
             "weights": weight_summary,
         }
