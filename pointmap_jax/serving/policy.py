@@ -50,29 +50,16 @@ def _geometry_from_assets(geometry: dict) -> GeometryConfig:
 class Policy:
     def __init__(
         self,
-        checkpoint: str | pathlib.Path,
+        model: Pi0,
+        assets: dict,
         *,
         num_steps: int = 10,
         seed: int = 0,
         tokenizer: str | pathlib.Path | None = None,
-        dtype: str | None = None,
     ) -> None:
-        """checkpoint: a step directory holding `params/` and `assets/` (written by train.py)."""
-        self.checkpoint = pathlib.Path(checkpoint)
-        self.assets = read_assets(self.checkpoint)
-        params = openpi_io.load_openpi_params(self.checkpoint)
-        model_assets = self.assets["model"]
-        config = openpi_io.infer_config(
-            params,
-            action_horizon=model_assets["action_horizon"],
-            max_token_len=model_assets["max_token_len"],
-            discrete_state_input=model_assets["discrete_state_input"],
-            image_keys=tuple(model_assets["image_keys"]),
-            geometry=_geometry_from_assets(self.assets["geometry"]),
-            **({"dtype": dtype} if dtype else {}),
-        )
-        model = nnx.eval_shape(lambda: Pi0(config, rngs=nnx.Rngs(0)))
-        openpi_io.load_into_model(model, params)
+        """model: a Pi0 with loaded weights; assets: the checkpoint's assets (`training.checkpoints.build_assets`)."""
+        self.assets = assets
+        config = model.config
         self.config = config
         self.stats = {k: norm.NormStats.from_json(v) for k, v in self.assets["norm_stats"].items()}
         self.quantile = bool(self.assets["norm_stats_quantile"])
@@ -96,6 +83,26 @@ class Policy:
 
         self._sample = sample
         self.infer(self.example_observation(), _warmup=True)  # compile before the first request
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | pathlib.Path, *, dtype: str | None = None, **kwargs) -> "Policy":
+        """A checkpoint step directory holding `params/` and `assets/` (written by train.py)."""
+        checkpoint = pathlib.Path(checkpoint)
+        assets = read_assets(checkpoint)
+        params = openpi_io.load_openpi_params(checkpoint)
+        model_assets = assets["model"]
+        config = openpi_io.infer_config(
+            params,
+            action_horizon=model_assets["action_horizon"],
+            max_token_len=model_assets["max_token_len"],
+            discrete_state_input=model_assets["discrete_state_input"],
+            image_keys=tuple(model_assets["image_keys"]),
+            geometry=_geometry_from_assets(assets["geometry"]),
+            **({"dtype": dtype} if dtype else {}),
+        )
+        model = nnx.eval_shape(lambda: Pi0(config, rngs=nnx.Rngs(0)))
+        openpi_io.load_into_model(model, params)
+        return cls(model, assets, **kwargs)
 
     # -- schema --------------------------------------------------------------------------------------------
     def example_observation(self) -> dict:

@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--num-steps", type=int, default=10)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-    policy = Policy(args.checkpoint, num_steps=args.num_steps, tokenizer=args.tokenizer)
+    policy = Policy.from_checkpoint(args.checkpoint, num_steps=args.num_steps, tokenizer=args.tokenizer)
     PolicyServer(policy, args.host, args.port).serve_forever()
 
 

@@ -10,6 +10,7 @@ Saves are asynchronous; orbax writes each step into a temporary directory and re
 a process killed mid-save leaves the previous step as the latest loadable one.
 """
 
+import dataclasses
 import json
 import pathlib
 import shutil
@@ -17,10 +18,34 @@ import shutil
 import jax
 import orbax.checkpoint as ocp
 
+from pointmap_jax.data.normalize import NormStats
 from pointmap_jax.models import openpi_io
-from pointmap_jax.training.config import CheckpointConfig
+from pointmap_jax.training.config import CheckpointConfig, TrainConfig
 from pointmap_jax.training.optimizer import path_str
 from pointmap_jax.training.train_step import TrainState
+
+
+def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict | None = None) -> dict:
+    """What inference needs besides the weights: stats, conventions, model sequence settings, the config."""
+    return {
+        "norm_stats": {k: v.to_json() for k, v in stats.items()},
+        "norm_stats_quantile": config.model.pi05,
+        "geometry": config.model.geometry.assets(),
+        "camera_slots": [list(x) for x in config.data.camera_slots],
+        "model": {
+            "action_horizon": config.model.action_horizon,
+            "max_token_len": config.model.max_token_len,
+            "discrete_state_input": config.model.discrete_state_input,
+            "image_keys": list(config.model.image_keys),
+        },
+        "data": {
+            "image_size": config.data.image_size,
+            "action_frame": config.data.action_frame,
+            "action_frame_camera": config.data.action_frame_camera,
+        },
+        "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
+        "weights": weights or {},
+    }
 
 
 def prepare_run_dir(run_dir: pathlib.Path, *, resume: bool, overwrite: bool) -> bool:

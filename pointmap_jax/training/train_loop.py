@@ -1,7 +1,6 @@
 """The training loop behind `python train.py <config>`: validate, build the mesh and sharded state, load
 weights, resume, then step / log / checkpoint until num_train_steps."""
 
-import dataclasses
 import json
 import logging
 import math
@@ -20,7 +19,7 @@ from pointmap_jax.models import flops
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
 from pointmap_jax.training import sharding
-from pointmap_jax.training.checkpoints import Checkpointer, prepare_run_dir
+from pointmap_jax.training.checkpoints import Checkpointer, build_assets, prepare_run_dir
 from pointmap_jax.training.config import TrainConfig
 from pointmap_jax.training.optimizer import make_optimizer
 from pointmap_jax.training.train_step import TrainState, init_train_state, make_train_step
@@ -161,25 +160,7 @@ def train(config: TrainConfig) -> list[dict]:
         rng = jax.random.key(config.seed)
         schedule = config.schedule.create()
         step_flops = flops.train_step_flops(config.model, config.batch_size)
-        assets = {
-            "norm_stats": {k: v.to_json() for k, v in stats.items()},
-            "norm_stats_quantile": config.model.pi05,
-            "geometry": config.model.geometry.assets(),
-            "camera_slots": [list(x) for x in config.data.camera_slots],
-            "model": {
-                "action_horizon": config.model.action_horizon,
-                "max_token_len": config.model.max_token_len,
-                "discrete_state_input": config.model.discrete_state_input,
-                "image_keys": list(config.model.image_keys),
-            },
-            "data": {
-                "image_size": config.data.image_size,
-                "action_frame": config.data.action_frame,
-                "action_frame_camera": config.data.action_frame_camera,
-            },
-            "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
-            "weights": weight_summary,
-        }
+        assets = build_assets(config, stats, weight_summary)
         metrics_path = run_dir / "metrics.jsonl"
         records: list[dict] = []
         last_log = time.perf_counter()

@@ -32,7 +32,7 @@ def checkpoint(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def policy(checkpoint):
-    return Policy(checkpoint)
+    return Policy.from_checkpoint(checkpoint)
 
 
 @pytest.fixture(scope="module")
