@@ -48,7 +48,9 @@ def main() -> None:
     if not args.tiny:  # inference weights in bf16, as openpi's policy loader restores them
         graphdef, params = nnx.split(model, nnx.Param)
         model = nnx.merge(graphdef, jax.tree.map(lambda x: x.astype(jnp.bfloat16), params))
-    identity = NormStats(np.zeros(7, np.float32), np.ones(7, np.float32), -np.ones(7, np.float32), np.ones(7, np.float32))
+    identity = NormStats(
+        np.zeros(7, np.float32), np.ones(7, np.float32), -np.ones(7, np.float32), np.ones(7, np.float32)
+    )
     state_stats = NormStats(*(np.resize(x, 8) for x in (identity.mean, identity.std, identity.q01, identity.q99)))
     policy = Policy(model, build_assets(config, {"state": state_stats, "actions": identity}))
 
