@@ -1,0 +1,1 @@
+"""MJX kitchen simulation: scene generation, robot, cameras, the batched RGB-D renderer, tasks."""

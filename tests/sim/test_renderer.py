@@ -1,0 +1,123 @@
+"""The pure-JAX ray caster against MuJoCo's own OpenGL renderer (EGL), and the camera conventions."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from pointmap_jax import geometry as geo
+from pointmap_jax.sim.renderer import RenderScene, render
+
+COUNTER_TOP = 0.92
+XML = f"""
+<mujoco>
+  <visual><map znear="0.002" zfar="50"/></visual>
+  <worldbody>
+    <light pos="0 0 3" dir="0 0 -1" directional="true"/>
+    <geom name="floor" type="plane" size="0 0 0.1" rgba="0.5 0.5 0.5 1"/>
+    <geom name="counter" type="box" pos="0.6 0 {COUNTER_TOP / 2}" size="0.3 0.6 {COUNTER_TOP / 2}" rgba="0.8 0.7 0.6 1"/>
+    <geom name="ball" type="sphere" pos="0.5 0.2 1.0" size="0.06" rgba="1 0 0 1"/>
+    <geom name="egg" type="ellipsoid" pos="0.7 -0.2 1.0" size="0.05 0.08 0.04" euler="0.3 0.2 0.5" rgba="0 1 0 1"/>
+    <geom name="can" type="cylinder" pos="0.45 -0.05 1.0" size="0.04 0.08" euler="0 0.4 0" rgba="0 0 1 1"/>
+    <geom name="pill" type="capsule" pos="0.75 0.25 0.97" size="0.03 0.07" euler="1.2 0 0.3" rgba="1 1 0 1"/>
+    <geom name="tile" type="plane" pos="0.2 -0.4 {COUNTER_TOP + 1e-3}" size="0.08 0.08 0.1" rgba="0 1 1 1"/>
+    <body name="base" pos="0.1 -0.1 0.4" quat="0.9238795 0 0 0.3826834">
+      <camera name="cam" pos="-0.4 0.5 1.2" xyaxes="-0.4 -0.9 0 0.5 -0.2 0.84" fovy="60"/>
+      <camera name="side" pos="0.0 -0.9 0.9" xyaxes="1 0 0 0 0.5 0.86" fovy="45"/>
+    </body>
+  </worldbody>
+</mujoco>"""
+H, W = 96, 128
+
+
+@pytest.fixture(scope="module")
+def scene():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    model = mujoco.MjModel.from_xml_string(XML)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def _mujoco_render(model, data, camera):
+    renderer = mujoco.Renderer(model, H, W)
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, camera)
+    depth = renderer.render().copy()
+    renderer.disable_depth_rendering()
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, camera)
+    seg = renderer.render().copy()
+    renderer.close()
+    ids = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+    return depth, ids
+
+
+@pytest.mark.parametrize("camera", ["cam", "side"])
+def test_matches_mujoco_renderer(scene, camera):
+    model, data = scene
+    cam = model.camera(camera)
+    ref_depth, ref_ids = _mujoco_render(model, data, camera)
+    rgb, depth, ids = jax.jit(render, static_argnums=(0, 6, 7))(
+        RenderScene.from_model(model), data.geom_xpos, data.geom_xmat, data.cam_xpos[cam.id],
+        data.cam_xmat[cam.id].reshape(3, 3), float(model.cam_fovy[cam.id]), H, W,
+    )  # fmt: skip
+    depth, ids = np.asarray(depth), np.asarray(ids)
+    assert (ids == ref_ids).mean() >= 0.99
+    both = (ids >= 0) & (ref_ids >= 0)
+    err = np.abs(depth - ref_depth)[both]
+    assert np.median(err) < 1e-4 and (err < 0.01).mean() >= 0.99
+    assert len(np.unique(ids[ids >= 0])) >= 5  # the primitives are really in view
+    assert rgb.shape == (H, W, 3) and rgb.dtype == jnp.uint8 and np.asarray(rgb)[ids >= 0].max() > 0
+
+
+def test_unprojected_depth_lands_on_the_counter_top(scene):
+    """Rendered depth + intrinsics_from_fovy + mujoco_cam_to_base put counter-top pixels at its height."""
+    model, data = scene
+    cam, base = model.camera("cam"), model.body("base")
+    _, depth, ids = render(RenderScene.from_model(model), data.geom_xpos, data.geom_xmat, data.cam_xpos[cam.id],
+                           data.cam_xmat[cam.id].reshape(3, 3), float(model.cam_fovy[cam.id]), H, W)  # fmt: skip
+    k = geo.intrinsics_from_fovy(float(model.cam_fovy[cam.id]), H, W)
+    cam_to_base = geo.mujoco_cam_to_base(
+        data.cam_xpos[cam.id], data.cam_xmat[cam.id], data.xpos[base.id], data.xmat[base.id]
+    )
+    points, valid = geo.pointmap(depth, jnp.asarray(k), cam_to_base, frame="base")
+    world = np.asarray(geo.transform_points(geo.make_pose(jnp.asarray(data.xmat[base.id].reshape(3, 3)),
+                                                          jnp.asarray(data.xpos[base.id])), points))  # fmt: skip
+    top = (np.asarray(ids) == model.geom("counter").id) & np.asarray(valid)
+    # the top face, not the counter's sides (whose points lie on the box's x / y boundary)
+    top &= (np.abs(world[..., 0] - 0.6) < 0.29) & (np.abs(world[..., 1]) < 0.59)
+    assert top.sum() > 200
+    assert np.abs(world[top][:, 2] - COUNTER_TOP).max() < 2e-3
+    # the same with MuJoCo's own depth image: the pinhole convention matches MuJoCo's renderer
+    ref_depth, _ = _mujoco_render(model, data, "cam")
+    points, _ = geo.pointmap(jnp.asarray(ref_depth), jnp.asarray(k), cam_to_base, frame="base")
+    world = np.asarray(geo.transform_points(geo.make_pose(jnp.asarray(data.xmat[base.id].reshape(3, 3)),
+                                                          jnp.asarray(data.xpos[base.id])), points))  # fmt: skip
+    assert np.abs(world[top][:, 2] - COUNTER_TOP).max() < 2e-3
+
+
+def test_batched_render_of_arbitrary_poses(scene):
+    """vmap over several camera poses of one state (viewpoint augmentation); each equals its single render."""
+    model, data = scene
+    cam = model.camera("cam")
+    rs = RenderScene.from_model(model)
+    rot = data.cam_xmat[cam.id].reshape(3, 3)
+    poses = jnp.asarray(np.stack([data.cam_xpos[cam.id] + off for off in ([0, 0, 0], [0.05, 0, 0], [0, -0.05, 0.02])]))
+    batched = jax.vmap(lambda p: render(rs, data.geom_xpos, data.geom_xmat, p, rot, 60.0, 32, 40, tile=512))(poses)
+    for i in range(3):
+        single = render(rs, data.geom_xpos, data.geom_xmat, poses[i], rot, 60.0, 32, 40, tile=512)
+        np.testing.assert_array_equal(np.asarray(batched[1][i]), np.asarray(single[1]))
+    assert not np.array_equal(np.asarray(batched[1][0]), np.asarray(batched[1][1]))
+
+
+def test_unsupported_visible_geoms_are_named():
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><asset><mesh name="m" vertex="0 0 0 1 0 0 0 1 0 0 0 1"/></asset>'
+        '<worldbody><geom type="mesh" mesh="m"/></worldbody></mujoco>'
+    )
+    with pytest.raises(ValueError, match="mjGEOM_MESH"):
+        RenderScene.from_model(model)
