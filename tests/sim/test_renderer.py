@@ -18,7 +18,8 @@ XML = f"""
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.1" rgba="0.5 0.5 0.5 1"/>
-    <geom name="counter" type="box" pos="0.6 0 {COUNTER_TOP / 2}" size="0.3 0.6 {COUNTER_TOP / 2}" rgba="0.8 0.7 0.6 1"/>
+    <geom name="counter" type="box" pos="0.6 0 {COUNTER_TOP / 2}" size="0.3 0.6 {COUNTER_TOP / 2}"
+          rgba="0.8 0.7 0.6 1"/>
     <geom name="ball" type="sphere" pos="0.5 0.2 1.0" size="0.06" rgba="1 0 0 1"/>
     <geom name="egg" type="ellipsoid" pos="0.7 -0.2 1.0" size="0.05 0.08 0.04" euler="0.3 0.2 0.5" rgba="0 1 0 1"/>
     <geom name="can" type="cylinder" pos="0.45 -0.05 1.0" size="0.04 0.08" euler="0 0.4 0" rgba="0 0 1 1"/>
