@@ -1,0 +1,125 @@
+"""20 Hz end-effector delta control -> damped-least-squares IK -> joint position targets, in MJX.
+
+Action (7-D, [-1, 1], the project's convention): delta EE position (x pos_scale m) and delta EE rotation as
+axis-angle (x rot_scale rad), both in the robot base frame and relative to the EE pose achieved at the start
+of the control step, plus the gripper command (-1 open, +1 close). The step's EE target is solved by a few
+damped-least-squares IK iterations on the kinematics; the solution is held as the arm's position targets
+during the physics substeps.
+Pure JAX: jit/vmap over environments.
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from pointmap_jax.geometry import axis_angle_to_mat, mat_to_axis_angle
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    control_hz: float = 20.0
+    pos_scale: float = 0.05
+    rot_scale: float = 0.5
+    damping: float = 0.05
+    ik_iterations: int = 8
+    max_joint_step: float = 0.2  # rad per IK iteration (keeps far targets stable)
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmIndices:
+    """Where the arm lives in a compiled model (static ints): EE site, its body, arm qpos/dof/actuator slots,
+    the gripper actuator and its open/closed control values, and the base body."""
+
+    ee_site: int
+    joints: tuple[int, ...]
+    qpos: tuple[int, ...]
+    actuators: tuple[int, ...]
+    gripper_actuator: int
+    gripper_open: float
+    gripper_closed: float
+    base_body: int
+    joint_ranges: tuple[tuple[float, float], ...]
+
+    @classmethod
+    def from_model(cls, model, prefix: str = "panda_") -> "ArmIndices":
+        joints = [model.joint(f"{prefix}joint{i}") for i in range(1, 8)]
+        grip = model.actuator(f"{prefix}gripper")
+        lo, hi = (float(x) for x in model.actuator_ctrlrange[grip.id])
+        return cls(
+            ee_site=model.site(f"{prefix}ee").id,
+            joints=tuple(j.id for j in joints),
+            qpos=tuple(int(model.jnt_qposadr[j.id]) for j in joints),
+            actuators=tuple(model.actuator(f"{prefix}act{i}").id for i in range(1, 8)),
+            gripper_actuator=grip.id,
+            gripper_open=hi,
+            gripper_closed=lo,
+            base_body=model.body(f"{prefix}link0").id,
+            joint_ranges=tuple((float(a), float(b)) for a, b in (model.jnt_range[j.id] for j in joints)),
+        )
+
+
+def ee_pose_in_base(data: mjx.Data, arm: ArmIndices) -> tuple[jax.Array, jax.Array]:
+    """EE (TCP site) position [3] and rotation [3, 3] in the robot base frame."""
+    base_pos, base_rot = data.xpos[arm.base_body], data.xmat[arm.base_body].reshape(3, 3)
+    pos = base_rot.T @ (data.site_xpos[arm.ee_site] - base_pos)
+    rot = base_rot.T @ data.site_xmat[arm.ee_site].reshape(3, 3)
+    return pos, rot
+
+
+def step_target(action: jax.Array, ee_pos: jax.Array, ee_rot: jax.Array, cfg: ControllerConfig):
+    """The control step's EE target (base frame) from a 7-D action and the achieved EE pose."""
+    a = jnp.clip(action, -1.0, 1.0)
+    target_pos = ee_pos + cfg.pos_scale * a[:3]
+    target_rot = axis_angle_to_mat(cfg.rot_scale * a[3:6]) @ ee_rot
+    return target_pos, target_rot
+
+
+def _arm_jacobian(data: mjx.Data, arm: ArmIndices) -> jax.Array:
+    """Geometric Jacobian [6, 7] of the EE site in the world frame: for revolute joint i,
+    [axis_i x (p - anchor_i); axis_i] (needs only kinematics: xanchor, xaxis)."""
+    joints = jnp.asarray(arm.joints)
+    axis, anchor = data.xaxis[joints], data.xanchor[joints]
+    p = data.site_xpos[arm.ee_site]
+    return jnp.concatenate([jnp.cross(axis, p - anchor).T, axis.T], axis=0)
+
+
+def solve_ik(
+    model: mjx.Model, data: mjx.Data, arm: ArmIndices, target_pos, target_rot, cfg: ControllerConfig
+) -> jax.Array:
+    """Arm joint angles [7] reaching the base-frame EE target: `ik_iterations` damped-least-squares steps
+    dq = J^T (J J^T + damping^2 I)^-1 e on the kinematics alone, clipped to the joint limits."""
+    qpos_idx = jnp.asarray(arm.qpos)
+    lo, hi = (jnp.asarray(x) for x in zip(*arm.joint_ranges, strict=True))
+    base_rot = data.xmat[arm.base_body].reshape(3, 3)
+    to_base = jnp.zeros((6, 6)).at[:3, :3].set(base_rot.T).at[3:, 3:].set(base_rot.T)
+
+    def iteration(q, _):
+        d = mjx.kinematics(model, data.replace(qpos=data.qpos.at[qpos_idx].set(q)))
+        pos, rot = ee_pose_in_base(d, arm)
+        err = jnp.concatenate([target_pos - pos, mat_to_axis_angle(target_rot @ rot.T)])
+        jac = to_base @ _arm_jacobian(d, arm)
+        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + cfg.damping**2 * jnp.eye(6), err)
+        return jnp.clip(q + jnp.clip(dq, -cfg.max_joint_step, cfg.max_joint_step), lo, hi), None
+
+    q, _ = jax.lax.scan(iteration, data.qpos[qpos_idx], None, length=cfg.ik_iterations)
+    return q
+
+
+def control_step(
+    model: mjx.Model, data: mjx.Data, action: jax.Array, arm: ArmIndices, cfg: ControllerConfig
+) -> mjx.Data:
+    """Applies one 7-D action for 1 / control_hz seconds of physics (substeps = control period / timestep):
+    the IK solution of the step's EE target is held as the arm's position targets while physics runs."""
+    substeps = max(1, round(1.0 / (cfg.control_hz * float(model.opt.timestep))))
+    target_pos, target_rot = step_target(action, *ee_pose_in_base(data, arm), cfg)
+    q_target = solve_ik(model, data, arm, target_pos, target_rot, cfg)
+    grip = jnp.where(action[6] > 0, arm.gripper_closed, arm.gripper_open)
+    ctrl = data.ctrl.at[jnp.asarray(arm.actuators)].set(q_target).at[arm.gripper_actuator].set(grip)
+
+    def substep(d, _):
+        return mjx.step(model, d), None
+
+    data, _ = jax.lax.scan(substep, data.replace(ctrl=ctrl), None, length=substeps)
+    return data
