@@ -53,7 +53,7 @@ def test_unseen_placement_is_outside_the_training_distribution():
     ref, unseen = cameras.reference_pose("agentview_left"), cameras.unseen_pose("agentview_left")
     pos_std, _ = cameras.JITTER["high"]
     assert np.linalg.norm(unseen[:3, 3] - ref[:3, 3]) > 3 * pos_std
-    angle = np.degrees(np.arccos(np.clip(np.dot(_optical_axis("agentview_left"),
-                                                np.asarray(cameras.opencv_cam_to_base(jnp.asarray(unseen)))[:3, 2]), -1, 1)))  # fmt: skip
+    unseen_axis = np.asarray(cameras.opencv_cam_to_base(jnp.asarray(unseen)))[:3, 2]
+    angle = np.degrees(np.arccos(np.clip(np.dot(_optical_axis("agentview_left"), unseen_axis), -1, 1)))
     assert angle > 10.0
     np.testing.assert_array_equal(cameras.unseen_pose("agentview_right"), cameras.reference_pose("agentview_right"))
