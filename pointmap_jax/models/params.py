@@ -22,10 +22,6 @@ class ParamGroup(nnx.Module):
         for name, child in children.items():
             setattr(self, name, child if isinstance(child, nnx.Module) else nnx.Param(child))
 
-    def arrays(self) -> dict:
-        """Nested dict of the current parameter values (inside jit: the traced arrays)."""
-        return module_arrays(self)
-
 
 def param_value(param: nnx.Variable):
     """The array held by a Variable (also a ShapeDtypeStruct in an abstract, eval_shape'd model)."""
