@@ -69,8 +69,6 @@ class CheckpointConfig:
 @dataclasses.dataclass(frozen=True)
 class LoggingConfig:
     log_interval: int = 100
-    wandb: bool = False
-    wandb_project: str = "pointmap_jax"
     save_camera_views: bool = True
 
 
