@@ -1,0 +1,1 @@
+"""Evaluation: batched closed-loop rollouts, success accounting, paper-style tables, videos."""
