@@ -56,7 +56,7 @@ TINY_MODEL = Pi0Config.from_variants(
     paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=True,
     action_dim=8, action_horizon=10, max_token_len=16, vocab_size=1024, dtype="float32",
 )  # fmt: skip
-# ~30M parameters: trains the kitchen tasks in minutes on one GPU (research-fidelity studies).
+# 196M parameters (132M of them the PaliGemma-vocabulary embedding), S/14 SigLIP: fast research-fidelity studies.
 SMALL_MODEL = Pi0Config(
     pi05=True, action_dim=32, action_horizon=50, max_token_len=64,
     paligemma=GemmaConfig(512, 8, 2048, 8, 1, 64), action_expert=GemmaConfig(256, 8, 1024, 8, 1, 64),
@@ -196,8 +196,9 @@ def _register_small(name: str, geometry: GeometryConfig) -> None:
 
     make.__name__ = name
     make.__doc__ = (
-        f"Small (~{'30M'}) pi0.5-style model from scratch, {geometry.kind} input, for fast research-fidelity "
-        f"studies. Command: `python train.py {name} --exp-name run1`. Hardware: 1 H100; minutes per run."
+        f"Small pi0.5-style model from scratch (196M parameters, 132M of them the vocabulary embedding), "
+        f"{geometry.kind} input, for fast research-fidelity studies. Command: `python train.py {name} --exp-name "
+        "run1`. Hardware: 1 H100; expected time not yet measured."
     )
     register(make)
 
