@@ -10,6 +10,7 @@ angle; only the two third-person cameras; the wrist camera never moves relative 
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 from pointmap_jax import geometry as geo
@@ -29,9 +30,13 @@ UNSEEN_OFFSETS = {"agentview_left": ((0.25, 0.25, 0.20), (0.0, 10.0, -20.0))}
 
 
 def reference_pose(name: str) -> np.ndarray:
-    """mount_from_camera [4, 4] (MuJoCo camera axes) of a third-person camera."""
+    """mount_from_camera [4, 4] float32 (MuJoCo camera axes) of a third-person camera (host-side constant)."""
     pos, quat = REFERENCE_POSES[name]
-    return np.asarray(geo.make_pose(geo.quat_to_mat(jnp.asarray(quat, jnp.float32)), jnp.asarray(pos, jnp.float32)))
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(quat, np.float64) / np.linalg.norm(quat))
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rot.reshape(3, 3), pos
+    return pose.astype(np.float32)
 
 
 def unseen_pose(name: str) -> np.ndarray:

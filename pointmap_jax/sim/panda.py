@@ -63,11 +63,21 @@ def _quat_rotx(alpha: float) -> tuple[float, ...]:
 
 
 def panda_body_xml(
-    prefix: str = "panda_", rgba: str = "0.92 0.92 0.95 1", contype: int = 1, conaffinity: int = 1
+    prefix: str = "panda_",
+    rgba: str = "0.92 0.92 0.95 1",
+    contype: int = 1,
+    conaffinity: int = 1,
+    finger_contype: int | None = None,
+    finger_conaffinity: int | None = None,
 ) -> str:
     """The Panda's kinematic tree as MJCF (link0 = the base frame, a child of the caller's body). Angles are
-    radians: the enclosing model needs `<compiler angle="radian"/>`."""
+    radians: the enclosing model needs `<compiler angle="radian"/>`. Collision bits apply to the links and
+    hand; the fingertips take `finger_*` when given (scenes usually let only the fingertips touch)."""
     collide = {"contype": contype, "conaffinity": conaffinity}
+    fingers = {
+        "contype": contype if finger_contype is None else finger_contype,
+        "conaffinity": conaffinity if finger_conaffinity is None else finger_conaffinity,
+    }
     lines = [
         _tag("body", close=False, name=f"{prefix}link0"),
         _tag("geom", type="cylinder", size=(0.07, 0.07), pos=(0, 0, 0.07), rgba=rgba, contype=0, conaffinity=0),
@@ -102,7 +112,7 @@ def panda_body_xml(
                 pos=(0, sign * 0.006, 0.03),
                 rgba="0.2 0.2 0.2 1",
                 friction=(1.5, 0.01, 0.001),
-                **collide,
+                **fingers,
             ),
             "</body>",
         ]
