@@ -1,0 +1,62 @@
+"""Batched kitchen simulation throughput: env-steps/s (one 20 Hz control step = 25 MJX substeps) and
+camera-frames/s (3 cameras, RGB-D) for several batch sizes.
+
+    python -m benchmarks.sim_bench [--batch 1 8 64] [--image-size 128] [--steps 5]
+
+Steps and renders are timed separately (each jitted and vmapped over the batch, median of repeated runs
+after warm-up, block_until_ready). Tasks: the drawer family, mixed in the batch.
+"""
+
+import argparse
+
+import jax
+
+from benchmarks.record import time_fn, write_record
+from pointmap_jax.sim.env import make_env
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 64])
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--steps", type=int, default=5, help="control steps per timed call (lax.scan)")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    env = make_env(["OpenDrawer", "CloseDrawer"], camera_jitter="low", image_size=args.image_size)
+    reset = jax.jit(jax.vmap(env.reset))
+
+    @jax.jit
+    def rollout(state, actions):
+        def body(s, a):
+            return jax.vmap(env.step)(s, a), None
+
+        return jax.lax.scan(body, state, actions)[0].data.qpos
+
+    observe = jax.jit(lambda s: jax.vmap(env.observe)(s)["depth"])
+    rows = []
+    for batch in args.batch:
+        state = reset(jax.random.split(jax.random.key(0), batch))
+        actions = 0.3 * jax.random.normal(jax.random.key(1), (args.steps, batch, 7))
+        step_t = time_fn(rollout, state, actions, warmup=1, repeats=args.repeats)
+        render_t = time_fn(observe, state, warmup=1, repeats=args.repeats)
+        row = {
+            "batch": batch,
+            "image_size": args.image_size,
+            "cameras": len(env.cameras),
+            "step_median_s": step_t["median_s"],
+            "render_median_s": render_t["median_s"],
+            "env_steps_per_s": batch * args.steps / step_t["median_s"],
+            "camera_frames_per_s": batch * len(env.cameras) / render_t["median_s"],
+            "env_steps_per_s_with_rendering": batch / (step_t["median_s"] / args.steps + render_t["median_s"]),
+        }
+        rows.append(row)
+        print(
+            f"batch {batch:5d}: {row['env_steps_per_s']:9.1f} env-steps/s, {row['camera_frames_per_s']:9.1f} "
+            f"frames/s, {row['env_steps_per_s_with_rendering']:9.1f} env-steps/s with rendering",
+            flush=True,
+        )
+    print(f"wrote {write_record('sim_bench', {'rows': rows, 'steps_per_call': args.steps})}")
+
+
+if __name__ == "__main__":
+    main()
