@@ -39,6 +39,7 @@ def opencv_from_mujoco_rotation(rot_mj: jax.Array) -> jax.Array:
     The one place where the axis flip diag(1, -1, -1) is applied.
     """
     check_trailing("rot_mj", rot_mj, (3, 3))
+    rot_mj = jnp.asarray(rot_mj)  # float64 numpy (mjData) becomes JAX's default float
     return rot_mj @ jnp.asarray(MUJOCO_TO_OPENCV, dtype=rot_mj.dtype)
 
 
