@@ -69,32 +69,28 @@ KITCHEN_H50 = DataConfig(
 POINTMAP_EE = GeometryConfig("pointmap", frame="ee", fusion="add", init="rgb")
 
 
-def _paper_pi05(name: str, geometry: GeometryConfig, **overrides) -> TrainConfig:
-    """The paper's main recipe: openpi pi0.5 init, AdamW peak 1e-4, cosine with 5% warmup, bf16, batch 64,
-    20k steps, chunk 50."""
+def _kitchen(name: str, geometry: GeometryConfig, weights: WeightsConfig, steps: int, **overrides) -> TrainConfig:
+    """The paper's kitchen recipe: AdamW peak 1e-4, cosine with 5% warmup, bf16, batch 64, chunk 50."""
     return TrainConfig(
         name=name,
         model=dataclasses.replace(PI05, geometry=geometry),
         data=KITCHEN_H50,
-        weights=WeightsConfig("openpi", "data/openpi/pi05_base"),
-        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=20_000, decay_lr=1e-5),
+        weights=weights,
+        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=steps, decay_lr=1e-5),
         batch_size=64,
-        num_train_steps=20_000,
+        num_train_steps=steps,
         **overrides,
     )
 
 
+def _paper_pi05(name: str, geometry: GeometryConfig, **overrides) -> TrainConfig:
+    """The main results: openpi pi0.5 init, 20k steps."""
+    return _kitchen(name, geometry, WeightsConfig("openpi", "data/openpi/pi05_base"), 20_000, **overrides)
+
+
 def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
     """The controlled studies: base PaliGemma init, action expert from scratch, 30k steps."""
-    return TrainConfig(
-        name=name,
-        model=dataclasses.replace(PI05, geometry=geometry),
-        data=KITCHEN_H50,
-        weights=WeightsConfig("paligemma", "data/paligemma/pt_224.npz"),
-        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=30_000, decay_lr=1e-5),
-        batch_size=64,
-        num_train_steps=30_000,
-    )
+    return _kitchen(name, geometry, WeightsConfig("paligemma", "data/paligemma/pt_224.npz"), 30_000)
 
 
 # -- registry -----------------------------------------------------------------------------------------------

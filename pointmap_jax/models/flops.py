@@ -7,6 +7,7 @@ rematerialisation's recomputation is not counted, as is conventional for MFU.
 """
 
 from pointmap_jax.models.gemma import GemmaConfig
+from pointmap_jax.models.geometry_encoders import IN_CHANNELS
 from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig
 
@@ -64,7 +65,7 @@ def geometry_encoder_flops(config: Pi0Config, num_images: int) -> int:
         h = geo.pointcloud_hidden
         per_point = 2 * (3 * (h // 2) + (h // 2) * h)
         return num_images * (geo.num_points * per_point + 2 * h * geo.pointcloud_tokens * config.paligemma.width)
-    channels = {"pointmap": 3, "plucker": 6, "plucker_depth": 7, "depth": 1}[geo.kind]
+    channels = IN_CHANNELS[geo.kind]
     size = config.siglip.image_size
     proj = 0 if channels == 3 else num_images * 2 * size * size * channels * 3
     return proj + siglip_flops(config.siglip, config.paligemma.width, num_images)

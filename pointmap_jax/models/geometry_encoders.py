@@ -38,7 +38,12 @@ TOWER_NAMES = {
     "depth": "DepthTower",
     "pointcloud": "PointCloudEncoder",
 }
-_IN_CHANNELS = {"pointmap": 3, "plucker": 6, "plucker_depth": 7, "depth": 1}
+IN_CHANNELS = {  # input channels per SigLIP-tower kind
+    "pointmap": 3,
+    "plucker": 6,
+    "plucker_depth": 7,
+    "depth": 1,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +139,7 @@ class SiglipGeometryTower(SigLIP):
 
     def __init__(self, kind: str, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, rngs) -> None:
         super().__init__(siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
-        channels = _IN_CHANNELS[kind]
+        channels = IN_CHANNELS[kind]
         if channels != 3:
             self.input_proj = P.ParamGroup(
                 kernel=P.init(jax.nn.initializers.lecun_normal(), rngs, (channels, 3)), bias=P.zeros((3,))

@@ -85,11 +85,7 @@ def drawer_kitchen_xml(layout: DrawerKitchen | None = None) -> str:
     # and handle; everything else is visual.
     robot = panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=1, finger_conaffinity=2)
     return f"""<mujoco model="drawer_kitchen">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" iterations="5" ls_iterations="8">
-    <flag eulerdamp="disable"/>
-  </option>
-  <visual><map znear="0.002"/></visual>
+  {panda.MJX_SCENE_SETTINGS}
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.1" rgba="0.45 0.42 0.40 1" contype="0" conaffinity="0"/>

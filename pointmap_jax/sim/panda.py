@@ -133,14 +133,19 @@ def panda_actuators_xml(prefix: str = "panda_") -> str:
     return "<actuator>\n" + "\n".join(acts) + "\n</actuator>\n<equality>" + coupling + "</equality>"
 
 
-def panda_scene_xml(prefix: str = "panda_") -> str:
-    """A standalone MJCF: floor, the Panda on the origin, MJX-friendly solver settings."""
-    return f"""<mujoco model="panda">
-  <compiler angle="radian" autolimits="true"/>
+# Compiler and solver settings of every scene (radians; Menagerie's MJX solver settings; a near clip plane that
+# lets MuJoCo's renderer see the gripper's surroundings).
+MJX_SCENE_SETTINGS = """<compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" iterations="5" ls_iterations="8">
     <flag eulerdamp="disable"/>
   </option>
-  <visual><map znear="0.002"/></visual>
+  <visual><map znear="0.002"/></visual>"""
+
+
+def panda_scene_xml(prefix: str = "panda_") -> str:
+    """A standalone MJCF: floor, the Panda on the origin, MJX-friendly solver settings."""
+    return f"""<mujoco model="panda">
+  {MJX_SCENE_SETTINGS}
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.1" rgba="0.6 0.6 0.6 1" contype="0" conaffinity="0"/>

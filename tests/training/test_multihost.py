@@ -1,6 +1,7 @@
 """Multi-host through jax.distributed: 2 processes x 2 CPU devices == 1 process x 4 devices."""
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -17,6 +18,8 @@ def _free_port() -> int:
 
 def _run(tmp_path, processes: int, local_devices: int) -> dict:
     out, port = tmp_path / f"p{processes}.json", _free_port()
+    # No persistent compilation cache: a cache hit in one process and a compile in the other deadlocks the run.
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     procs = [
         subprocess.Popen(
             [
@@ -32,10 +35,15 @@ def _run(tmp_path, processes: int, local_devices: int) -> dict:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            env=env,
         )
         for i in range(processes)
     ]
-    logs = [p.communicate(timeout=600)[0] for p in procs]
+    try:
+        logs = [p.communicate(timeout=600)[0] for p in procs]
+    finally:
+        for p in procs:  # never leave a hung worker behind
+            p.kill()
     for p, log in zip(procs, logs, strict=True):
         assert p.returncode == 0, log[-3000:]
     return json.loads(out.read_text())
