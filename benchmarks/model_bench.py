@@ -13,6 +13,7 @@ Geometry inputs are computed inside the jitted call from depth, K and cam_to_bas
 
 import argparse
 import dataclasses
+import gc
 
 import jax
 import jax.numpy as jnp
@@ -69,9 +70,18 @@ def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: fl
     del model
     tx = make_optimizer(OptimizerConfig(), ScheduleConfig())
     state = init_train_state(params, tx, ema=False)
-    step = jax.jit(make_train_step(graphdef, tx), donate_argnums=0)
     obs, actions = fake_batch(config, batch, jax.random.key(1))
     rng = jax.random.key(3)
+    # Compiled ahead of time so the step's own memory need (this kind, this batch) is read off XLA's buffer
+    # assignment; the allocator's peak below is the process's, over every kind measured so far.
+    step = jax.jit(make_train_step(graphdef, tx), donate_argnums=0).lower(state, obs, actions, rng).compile()
+    analysis = step.memory_analysis()
+    step_bytes = None
+    if analysis is not None:
+        step_bytes = (
+            analysis.argument_size_in_bytes + analysis.output_size_in_bytes + analysis.temp_size_in_bytes
+            - analysis.alias_size_in_bytes
+        )  # fmt: skip
 
     holder = {"state": state}
 
@@ -90,7 +100,9 @@ def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: fl
         "model_flops_per_step": model_flops,
         "tflops_per_s": achieved / 1e12,
         "mfu": achieved / peak_flops,
-        "peak_memory_bytes": memory.get("peak_bytes_in_use"),
+        "step_memory_bytes": step_bytes,
+        "process_peak_memory_bytes": memory.get("peak_bytes_in_use"),
+        "device_memory_bytes": memory.get("bytes_limit"),
     }
 
 
@@ -127,20 +139,22 @@ def main() -> None:
         row["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats)
         print(f"[{kind}] sample_actions batch {args.latency_batch}, {args.num_steps} steps: "
               f"{row['latency']['median_s'] * 1e3:.1f} ms (median of {args.repeats})", flush=True)  # fmt: skip
+        record["kinds"][kind] = row
+        path = write_record("model_bench", record, path)  # rewritten after each result: partial runs keep them
         if not args.skip_train:
             try:
                 row["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
             except Exception as err:  # an OOM at this batch is a result to record, not a crash
                 row["train_step"] = {"batch": args.batch, "error": f"{type(err).__name__}: {str(err)[:500]}"}
                 print(f"[{kind}] train step failed: {row['train_step']['error']}", flush=True)
+                gc.collect()  # the failed attempt's buffers go with its traceback
             else:
                 t = row["train_step"]
                 print(f"[{kind}] train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, "
                       f"{t['samples_per_s']:.1f} samples/s, {t['tflops_per_s']:.0f} TFLOP/s, "
-                      f"MFU {100 * t['mfu']:.1f}%, peak mem {(t['peak_memory_bytes'] or 0) / 2**30:.1f} GiB",
+                      f"MFU {100 * t['mfu']:.1f}%, step memory {(t['step_memory_bytes'] or 0) / 2**30:.1f} GiB",
                       flush=True)  # fmt: skip
-        record["kinds"][kind] = row
-        path = write_record("model_bench", record, path)  # rewritten after each kind: partial runs keep results
+        path = write_record("model_bench", record, path)
     print(f"wrote {path}")
 
 

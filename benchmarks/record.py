@@ -13,7 +13,8 @@ from importlib import metadata
 
 import jax
 
-RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+# BENCH_RESULTS_DIR redirects the records (e.g. to a folder that a remote machine sends back as it writes).
+RESULTS = pathlib.Path(os.environ.get("BENCH_RESULTS_DIR") or pathlib.Path(__file__).resolve().parent / "results")
 
 
 def time_fn(fn: Callable, *args, warmup: int = 3, repeats: int = 20) -> dict:

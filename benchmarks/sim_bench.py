@@ -4,7 +4,7 @@ camera-frames/s (3 cameras, RGB-D) for several batch sizes.
     python -m benchmarks.sim_bench [--batch 1 8 64] [--image-size 128] [--steps 5]
 
 Steps and renders are timed separately (each jitted and vmapped over the batch, median of repeated runs
-after warm-up, block_until_ready). Tasks: the drawer family, mixed in the batch.
+after warm-up, block_until_ready). Tasks: every registered task, mixed in the batch.
 """
 
 import argparse
@@ -13,6 +13,7 @@ import jax
 
 from benchmarks.record import time_fn, write_record
 from pointmap_jax.sim.env import make_env
+from pointmap_jax.sim.tasks import TASKS
 
 
 def main() -> None:
@@ -22,7 +23,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5, help="control steps per timed call (lax.scan)")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    env = make_env(["OpenDrawer", "CloseDrawer"], camera_jitter="low", image_size=args.image_size)
+    env = make_env(sorted(TASKS), camera_jitter="low", image_size=args.image_size)
     reset = jax.jit(jax.vmap(env.reset))
 
     @jax.jit

@@ -1,11 +1,13 @@
 """The batched kitchen environment (contract): `make_env(tasks, camera_jitter=...)` -> KitchenEnv with pure,
 jit- and vmap-able `reset(key)`, `step(state, action)`, `observe(state)`, `success(state)`.
 
-A batch may mix tasks of the same kitchen family (one compiled model); `jax.vmap(env.reset)(keys)` makes a
-batch. Observations: per camera `images` uint8 [H, W, 3], `depth` float32 metres [H, W] (0 = no surface),
-`intrinsics` [3, 3], `cam_to_base` [4, 4] (OpenCV camera -> robot base; the wrist camera's changes every
-step); `ee_pos` [3] and `ee_quat` [4] (wxyz) in the base frame; `joint_pos` [7]; `gripper` [1] (finger
-opening, metres); `task` (index into `env.tasks`; `env.instruction(i)` gives the text).
+All tasks of a kitchen family share one compiled model, so a batch may mix them; `jax.vmap(env.reset)(keys)`
+makes a batch. Per episode the env state carries what varies through model fields: the arm mount's world
+position (the robot stands in front of the task's fixture) and the colour palette. Observations: per camera
+`images` uint8 [H, W, 3], `depth` float32 metres [H, W] (0 = no surface), `intrinsics` [3, 3], `cam_to_base`
+[4, 4] (OpenCV camera -> robot base; the wrist camera's changes every step); `ee_pos` [3] and `ee_quat` [4]
+(wxyz) in the base frame; `joint_pos` [7]; `gripper` [1] (finger opening, metres); `task` (index into
+`env.tasks`) and `variant` (`env.instruction(task, variant)` gives the text).
 """
 
 import dataclasses
@@ -14,28 +16,64 @@ import os
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from flax import struct
 from mujoco import mjx
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
-from pointmap_jax.sim.kitchen import DrawerKitchen, drawer_kitchen_xml
+from pointmap_jax.sim.kitchen import (
+    FINGERS,
+    SEEN_PALETTES,
+    UNSEEN_PALETTES,
+    KitchenLayout,
+    KitchenSpec,
+    build_kitchen,
+    palette_rgba,
+)
 from pointmap_jax.sim.renderer import RenderScene, render
-from pointmap_jax.sim.tasks import TASKS
+from pointmap_jax.sim.tasks import TASKS, update_flags
 
 # RoboCasa's PandaOmron arm reset (rad), with robosuite's N(0, 0.02) init noise per joint.
 INIT_QPOS = (-0.0161, -1.0345, -0.0240, -2.2755, 0.0393, 1.5164, 0.6962)
 INIT_NOISE = 0.02
+STYLES = {"seen": SEEN_PALETTES, "unseen": UNSEEN_PALETTES}
+# Joints the tasks read or set, by handle name -> MJCF joint name.
+_JOINTS = {
+    "drawer": "drawer_slide", "single_door": "single_cabinet_door_hinge",
+    "double_door_r": "double_cabinet_door_r_hinge", "double_door_l": "double_cabinet_door_l_hinge",
+    "microwave_door": "microwave_door_hinge", "sink_lever": "sink_lever_joint", "sink_spout": "sink_spout_joint",
+    **{f"knob_{loc}": f"knob_{loc}_joint" for loc in fx.KNOBS}, "finger": "panda_finger_left",
+}  # fmt: skip
+_GEOMS = ("microwave_start_button", "microwave_stop_button", "coffee_start_button")
 
 
 @struct.dataclass
 class EnvState:
     data: mjx.Data
     task: jax.Array  # int32 index into env.tasks
+    variant: jax.Array  # int32 index into the task's instructions / anchors
+    flags: jax.Array  # bool [NUM_FLAGS] latched fixture states (tasks.FLAGS)
     steps: jax.Array  # control steps taken
+    mount_pos: jax.Array  # [3] world position of the arm mount this episode (model field body_pos[robot_mount])
+    palette: jax.Array  # int32 index into kitchen.PALETTES
     camera_poses: jax.Array  # [2, 4, 4] mount_from_camera (MuJoCo convention) of the third-person cameras
     key: jax.Array
+
+
+def _handles(model: mujoco.MjModel) -> dict:
+    """Static ids the tasks use (Python ints / numpy constants, closed over by the jitted functions)."""
+    return {
+        "qpos": {k: int(model.jnt_qposadr[model.joint(j).id]) for k, j in _JOINTS.items()},
+        "geoms": {g: model.geom(g).id for g in _GEOMS},
+        "geom_size": np.asarray(model.geom_size, np.float32),
+        "fingertips": tuple(model.geom(f).id for f in FINGERS),
+        "ee_site": model.site("panda_ee").id,
+        "wrist_camera": model.camera("panda_wrist").id,
+        "mount_body": model.body("robot_mount").id,
+    }
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -43,58 +81,76 @@ class KitchenEnv:
     tasks: tuple[str, ...]
     camera_jitter: str
     image_size: int
-    layout: DrawerKitchen
+    style: str
+    spec: KitchenSpec
     mj_model: mujoco.MjModel
     mjx_model: mjx.Model
     arm: ArmIndices
     controller: ControllerConfig
     scene: RenderScene
     handles: dict
+    palettes: np.ndarray  # [n_palettes, ngeom, 4]
+    anchors: np.ndarray  # [n_tasks, max_variants, 3] arm-mount world position per (task, variant)
 
     cameras = rig.CAMERAS
 
-    def instruction(self, task_index: int) -> str:
-        return TASKS[self.tasks[task_index]].instruction.format(side=self.layout.side_name)
+    def instruction(self, task_index: int, variant: int = 0) -> str:
+        return TASKS[self.tasks[int(task_index)]].instructions[int(variant)]
 
     @property
     def horizons(self) -> jax.Array:
         return jnp.asarray([TASKS[t].horizon for t in self.tasks], jnp.int32)
 
+    def model(self, state: EnvState) -> mjx.Model:
+        """This episode's model: the compiled one with the arm mount moved to the episode's anchor."""
+        body_pos = self.mjx_model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
+        return self.mjx_model.replace(body_pos=body_pos)
+
     def reset(self, key: jax.Array, task: jax.Array | None = None) -> EnvState:
-        """A new episode: the task (uniform over env.tasks unless `task` gives its index), the arm at RoboCasa's
-        reset pose with init noise, the task's fixture state, and this episode's third-person camera poses."""
-        k_task, k_init, k_noise, k_cam, k_next = jax.random.split(key, 5)
+        """A new episode: the task (uniform over env.tasks unless `task` gives its index) and its variant and
+        fixture state, the robot at the task's anchor with RoboCasa's arm reset pose and init noise, a palette of
+        the env's style, and this episode's third-person camera poses."""
+        k_task, k_init, k_noise, k_cam, k_palette, k_next = jax.random.split(key, 6)
         if task is None:
             task = jax.random.randint(k_task, (), 0, len(self.tasks))
         task = jnp.asarray(task, jnp.int32)
         qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32)
         arm_q = jnp.asarray(INIT_QPOS) + INIT_NOISE * jax.random.normal(k_noise, (7,))
         qpos = qpos.at[jnp.asarray(self.arm.qpos)].set(arm_q)
-        qpos = jax.lax.switch(task, [lambda q, t=t: TASKS[t].init(k_init, self.handles, q) for t in self.tasks], qpos)
-        data = mjx.make_data(self.mjx_model).replace(qpos=qpos)
+        inits = [lambda q, t=t: TASKS[t].init(k_init, self.handles, q) for t in self.tasks]
+        qpos, variant, flags = jax.lax.switch(task, inits, qpos)
+        variant = jnp.asarray(variant, jnp.int32)
+        styles = jnp.asarray(STYLES[self.style])
+        palette = styles[jax.random.randint(k_palette, (), 0, len(styles))]
+        state = EnvState(
+            data=None, task=task, variant=variant, flags=flags, steps=jnp.zeros((), jnp.int32),
+            mount_pos=jnp.asarray(self.anchors)[task, variant], palette=palette, camera_poses=None, key=k_next,
+        )  # fmt: skip
+        model = self.model(state)
+        data = mjx.make_data(model).replace(qpos=qpos)
         ctrl = (
             data.ctrl.at[jnp.asarray(self.arm.actuators)]
             .set(arm_q)
             .at[self.arm.gripper_actuator]
             .set(self.arm.gripper_open)
         )
-        data = mjx.forward(self.mjx_model, data.replace(ctrl=ctrl))
+        data = mjx.forward(model, data.replace(ctrl=ctrl))
         poses = rig.sample_third_person_poses(k_cam, self.camera_jitter)
-        camera_poses = jnp.stack([poses[name] for name in rig.THIRD_PERSON])
-        return EnvState(data=data, task=task, steps=jnp.zeros((), jnp.int32), camera_poses=camera_poses, key=k_next)
+        return state.replace(data=data, camera_poses=jnp.stack([poses[name] for name in rig.THIRD_PERSON]))
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
-        data = control_step(self.mjx_model, state.data, action, self.arm, self.controller)
-        return state.replace(data=data, steps=state.steps + 1)
+        data = control_step(self.model(state), state.data, action, self.arm, self.controller)
+        flags = update_flags(self.handles, data, state.flags)
+        return state.replace(data=data, flags=flags, steps=state.steps + 1)
 
     def success(self, state: EnvState) -> jax.Array:
-        checks = [lambda d, t=t: jnp.asarray(TASKS[t].success(self.handles, d), bool) for t in self.tasks]
-        return jax.lax.switch(state.task, checks, state.data)
+        checks = [lambda d, v, f, t=t: jnp.asarray(TASKS[t].success(self.handles, d, v, f), bool) for t in self.tasks]
+        return jax.lax.switch(state.task, checks, state.data, state.variant, state.flags)
 
     def done(self, state: EnvState) -> jax.Array:
         return self.success(state) | (state.steps >= self.horizons[state.task])
 
-    def _camera_world_poses(self, state: EnvState) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def camera_world_poses(self, state: EnvState) -> tuple[jax.Array, jax.Array, jax.Array]:
         """World (pos [3, 3], MuJoCo rot [3, 3, 3]) of agentview_left, agentview_right, wrist; base_from_world."""
         d = state.data
         base = geo.make_pose(d.xmat[self.arm.base_body].reshape(3, 3), d.xpos[self.arm.base_body])
@@ -106,10 +162,11 @@ class KitchenEnv:
 
     def observe(self, state: EnvState) -> dict:
         d, size = state.data, self.image_size
-        pos, rot, base_from_world = self._camera_world_poses(state)
+        pos, rot, base_from_world = self.camera_world_poses(state)
         fovy = jnp.asarray([rig.FOVY_DEG[c] for c in self.cameras])
+        rgba = jnp.asarray(self.palettes)[state.palette]
         rgb, depth, _ = jax.vmap(
-            lambda p, r, f: render(self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048)
+            lambda p, r, f: render(self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048, rgba=rgba)
         )(pos, rot, fovy)
         world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
         cam_to_base = geo.compose(base_from_world[None], world_from_cam)
@@ -122,9 +179,23 @@ class KitchenEnv:
             "ee_pos": ee_pos,
             "ee_quat": geo.mat_to_quat(ee_rot),
             "joint_pos": d.qpos[jnp.asarray(self.arm.qpos)],
-            "gripper": d.qpos[self.handles["finger_qpos"]][None],
+            "gripper": d.qpos[self.handles["qpos"]["finger"]][None],
             "task": state.task,
+            "variant": state.variant,
         }
+
+    def to_mujoco(self, state: EnvState) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """One (unbatched) state as a MuJoCo model copy (this episode's mount and palette) and data, e.g. to
+        render it with `mujoco.Renderer`."""
+        model = mujoco.MjModel.from_xml_string(self.spec.xml)
+        model.body_pos[self.handles["mount_body"]] = np.asarray(state.mount_pos)
+        model.geom_rgba[:] = self.palettes[int(state.palette)]
+        data = mujoco.MjData(model)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = (
+            np.asarray(x) for x in (state.data.qpos, state.data.qvel, state.data.ctrl)
+        )
+        mujoco.mj_forward(model, data)
+        return model, data
 
 
 def make_env(
@@ -132,11 +203,12 @@ def make_env(
     *,
     camera_jitter: str = "none",
     image_size: int = 128,
-    layout: DrawerKitchen | None = None,
+    style: str = "seen",
+    layout: KitchenLayout | None = None,
     controller: ControllerConfig | None = None,
 ) -> KitchenEnv:
-    """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family)."""
-    layout = layout or DrawerKitchen()
+    """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
+    `style`: "seen" palettes (training) or the two held-out "unseen" ones."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -147,15 +219,20 @@ def make_env(
         raise ValueError(f"A batch mixes kitchen families {sorted(families)}; use one env per family.")
     if camera_jitter not in rig.JITTER:
         raise ValueError(f"camera_jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}.")
+    if style not in STYLES:
+        raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}.")
     os.environ.setdefault("MUJOCO_GL", "egl")
-    model = mujoco.MjModel.from_xml_string(drawer_kitchen_xml(layout))
-    handles = {
-        "drawer_qpos": int(model.jnt_qposadr[model.joint("drawer_slide").id]),
-        "finger_qpos": int(model.jnt_qposadr[model.joint("panda_finger_left").id]),
-        "wrist_camera": model.camera("panda_wrist").id,
-    }
+    spec = build_kitchen(layout)
+    model = mujoco.MjModel.from_xml_string(spec.xml)
+    width = max(len(TASKS[t].instructions) for t in names)
+    anchors = np.zeros((len(names), width, 3), np.float32)
+    for i, name in enumerate(names):
+        for v in range(width):
+            anchors[i, v] = (*spec.layout.anchor(TASKS[name].anchor(min(v, len(TASKS[name].instructions) - 1))),
+                             rig.MOUNT_HEIGHT_M)  # fmt: skip
     return KitchenEnv(
-        tasks=names, camera_jitter=camera_jitter, image_size=image_size, layout=layout, mj_model=model,
+        tasks=names, camera_jitter=camera_jitter, image_size=image_size, style=style, spec=spec, mj_model=model,
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
-        scene=RenderScene.from_model(model), handles=handles,
+        scene=RenderScene.from_model(model), handles=_handles(model), palettes=palette_rgba(model, spec),
+        anchors=anchors,
     )  # fmt: skip

@@ -1,99 +1,135 @@
-"""Procedural kitchen MJCF (RoboCasa dimensions). The first family: a counter run with a base-cabinet stack
-whose top drawer the robot stands beside, as RoboCasa places it for the drawer tasks.
+"""The procedural kitchen: one straight counter run holding every fixture the 24 atomic tasks need, compiled
+once, with the robot placed per episode in front of the task's target fixture (RoboCasa's
+`compute_robot_base_placement_pose`) and a colour palette drawn per episode.
 
-World frame: z up, floor at z = 0, the robot faces +x. The arm mount (the Panda's link0, the robot base
-frame) sits 0.70 m above the floor (RoboCasa's mount height at torso 0). Counter: top surface 0.92 m, 0.03 m
-slab, depth 0.65 m, front edge 0.30 m ahead of the mount. Base stack: 0.60 m deep, 0.05 m recessed; its top
-drawer is 0.21 m high, 0.60 m deep, 0.5 m wide, centred 0.785 m above the floor (RoboCasa's TOP_DRAWER band
-0.7-0.9 m), laterally offset by (width / 2 + 0.30) m from the robot, sliding out towards the robot on joint
-`drawer_slide` (0 = closed, + = open; openness = displacement / (0.55 x depth), RoboCasa's normalisation).
-Contacts are explicit: only the fingertips touch the drawer handle and front (contype/conaffinity bits).
+Layout along the run (y, metres; +y is the robot's left): a base stack with the top drawer, the sink, the
+cooktop with the microwave above it, a single-door upper cabinet, and a double-door upper cabinet above the
+coffee machine. Robot placement (`ANCHORS`): the arm mount 0.70 m above the floor, 0.20 m in front of the
+counter's front edge and aligned with the fixture; for the drawer tasks beside the drawer (lateral offset
+drawer width / 2 + 0.30 m, the drawer on the robot's right) and 0.30 m out. The mount's world position is the
+per-episode model field `body_pos[robot_mount]` (an `mjx.Model` field batched through the env state), so one
+compiled model serves every task and placement.
+
+Palettes stand in for RoboCasa's styles: each gives every surface class (counter, cabinet, wall, floor, ...)
+a colour; the last two are held out (`UNSEEN_PALETTES`) for unseen-style evaluation.
 """
 
 import dataclasses
 
+import numpy as np
+
+from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import panda
 from pointmap_jax.sim.cameras import MOUNT_HEIGHT_M
+from pointmap_jax.sim.mjcf import Mjcf, contact_pairs
 
-COUNTER_TOP_M = 0.92
-COUNTER_DEPTH_M = 0.65
-COUNTER_FRONT_X = 0.30
-DRAWER_HEIGHT_M = 0.21
-DRAWER_DEPTH_M = 0.60
-DRAWER_OPEN_STROKE_M = 0.55 * DRAWER_DEPTH_M  # openness 1.0
+COUNTER_TOP_M = fx.COUNTER_TOP_M
+STAND_OFF_M = 0.20
+DRAWER_STAND_OFF_M = 0.30
+DRAWER_SIDE_GAP_M = 0.30
+FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
+
+# Per palette, the hex colour of each surface class, in _PALETTE_CLASSES order.
+_PALETTE_CLASSES = ("counter", "cabinet", "wall", "floor", "appliance", "appliance_dark", "metal", "handle")
+_PALETTES_HEX = (
+    ("d1ccc2", "8c6647", "e6e6e0", "736b66", "d9d9db", "333338", "b2b5ba", "bfbfc7"),
+    ("404045", "edede6", "ccd6db", "998061", "bfc2c7", "1f1f24", "ccccd1", "4c4c52"),
+    ("f2f0eb", "335273", "f5eddb", "594c47", "e6e6e6", "404040", "a6a8ad", "d9b259"),
+    ("8c7359", "597354", "ebe0cc", "b2ada3", "333338", "1a1a1a", "b8b8bd", "333333"),
+    ("e0dbd6", "c7332e", "d9d9d9", "4c4c52", "cccccc", "26262b", "bfbfc4", "e6e6eb"),
+    ("66615c", "9e8c73", "b2bfb2", "8c5940", "999ea6", "333840", "adadb2", "8c8c94"),
+    ("f5f5f5", "1a1a1f", "66738c", "d9d1bf", "f2f2f2", "4c4c4c", "99999e", "f2cc33"),
+    ("4c3326", "d9bf8c", "994c40", "33404c", "73737a", "0d0d0d", "d9d9de", "265999"),
+)
+PALETTES = tuple(tuple(tuple(int(h[i : i + 2], 16) / 255 for i in (0, 2, 4)) for h in p) for p in _PALETTES_HEX)
+SEEN_PALETTES = tuple(range(len(PALETTES) - 2))
+UNSEEN_PALETTES = (len(PALETTES) - 2, len(PALETTES) - 1)
+# Surface classes that keep one colour in every palette.
+FIXED_COLOURS = {
+    "floor_trim": (0.15, 0.15, 0.15), "glass": (0.12, 0.12, 0.14), "burner": (0.05, 0.05, 0.05),
+    "start": (0.15, 0.70, 0.25), "stop": (0.80, 0.15, 0.12),
+}  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
-class DrawerKitchen:
+class KitchenLayout:
+    """Fixture positions along the run (y of each fixture's centre, metres) and the run's extent."""
+
+    y_min: float = -2.45
+    y_max: float = 2.0
+    drawer_y: float = -2.10
     drawer_width: float = 0.5
-    side: float = -1.0  # -1: the drawer is on the robot's right, +1: left
-    counter_rgba: str = "0.82 0.80 0.76 1"
-    cabinet_rgba: str = "0.55 0.40 0.28 1"
+    sink_y: float = -1.35
+    cooktop_y: float = -0.35
+    single_cabinet_y: float = 0.45
+    single_cabinet_width: float = 0.5
+    double_cabinet_y: float = 1.35
+    double_cabinet_width: float = 1.0
+    coffee_y: float = 1.35
 
-    @property
-    def drawer_y(self) -> float:
-        return self.side * (self.drawer_width / 2 + 0.30)
-
-    @property
-    def side_name(self) -> str:
-        return "right" if self.side < 0 else "left"
-
-
-def _box(name: str, pos, size, rgba: str, collide: bool = False) -> str:
-    bits = 'contype="2" conaffinity="1"' if collide else 'contype="0" conaffinity="0"'
-    p, s = " ".join(f"{x:.4f}" for x in pos), " ".join(f"{x:.4f}" for x in size)
-    return f'<geom name="{name}" type="box" pos="{p}" size="{s}" rgba="{rgba}" {bits}/>'
+    def anchor(self, fixture: str) -> tuple[float, float]:
+        """World (x, y) of the arm mount for a task whose target is `fixture`."""
+        ys = {
+            "sink": self.sink_y, "cooktop": self.cooktop_y, "microwave": self.cooktop_y,
+            "single_cabinet": self.single_cabinet_y, "double_cabinet": self.double_cabinet_y, "coffee": self.coffee_y,
+        }  # fmt: skip
+        if fixture == "drawer":
+            return (-DRAWER_STAND_OFF_M, self.drawer_y + self.drawer_width / 2 + DRAWER_SIDE_GAP_M)
+        if fixture not in ys:
+            raise ValueError(f"unknown anchor fixture {fixture!r}; known: drawer, {', '.join(ys)}")
+        return (-STAND_OFF_M, ys[fixture])
 
 
-def drawer_kitchen_xml(layout: DrawerKitchen | None = None) -> str:
-    """The compiled-once MJCF of the drawer kitchen family, with the Panda."""
-    layout = layout or DrawerKitchen()
-    top_z = COUNTER_TOP_M - 0.015
-    back_x = COUNTER_FRONT_X + COUNTER_DEPTH_M
-    stack_front = COUNTER_FRONT_X + 0.05
-    w, h, d = layout.drawer_width, DRAWER_HEIGHT_M, DRAWER_DEPTH_M
-    y, zc = layout.drawer_y, COUNTER_TOP_M - 0.03 - h / 2 - 0.005
-    xc = stack_front + d / 2
-    cab = layout.cabinet_rgba
-    fixtures = [
-        _box("counter_top", (COUNTER_FRONT_X + COUNTER_DEPTH_M / 2, y, top_z), (COUNTER_DEPTH_M / 2, 1.2, 0.015),
-             layout.counter_rgba),
-        _box("stack_lower", (xc, y, (zc - h / 2) / 2), (d / 2, w / 2 + 0.02, (zc - h / 2) / 2), cab),
-        _box("stack_left", (xc, y + w / 2 + 0.01, zc), (d / 2, 0.01, h / 2), cab),
-        _box("stack_right", (xc, y - w / 2 - 0.01, zc), (d / 2, 0.01, h / 2), cab),
-        _box("cabinets_beside", (xc, y - layout.side * (w / 2 + 0.6), COUNTER_TOP_M / 2 - 0.015),
-             (d / 2, 0.58, COUNTER_TOP_M / 2 - 0.015), cab),
-        _box("back_wall", (back_x + 0.05, y, 1.3), (0.05, 1.6, 1.3), "0.9 0.9 0.88 1"),
-        _box("pedestal", (0.0, 0.0, MOUNT_HEIGHT_M / 2), (0.15, 0.15, MOUNT_HEIGHT_M / 2), "0.3 0.3 0.32 1"),
-    ]  # fmt: skip
-    drawer = [
-        f'<body name="drawer" pos="{xc:.4f} {y:.4f} {zc:.4f}">',
-        f'<joint name="drawer_slide" type="slide" axis="-1 0 0" range="0 {d:.3f}" damping="10"/>',
-        '<inertial pos="0 0 0" mass="2" diaginertia="0.05 0.05 0.05"/>',
-        _box("drawer_bottom", (0, 0, -h / 2 + 0.01), (d / 2 - 0.01, w / 2 - 0.01, 0.01), cab),
-        _box("drawer_side_l", (0, w / 2 - 0.015, 0), (d / 2 - 0.01, 0.01, h / 2 - 0.02), cab),
-        _box("drawer_side_r", (0, -w / 2 + 0.015, 0), (d / 2 - 0.01, 0.01, h / 2 - 0.02), cab),
-        _box("drawer_back", (d / 2 - 0.02, 0, 0), (0.01, w / 2 - 0.01, h / 2 - 0.02), cab),
-        _box("drawer_front", (-d / 2, 0, 0), (0.01, w / 2, h / 2), cab, collide=True),
-        _box("drawer_handle", (-d / 2 - 0.04, 0, 0.03), (0.01, w / 4, 0.01), "0.75 0.75 0.78 1", collide=True),
-        _box("drawer_handle_l", (-d / 2 - 0.025, w / 4 - 0.01, 0.03), (0.015, 0.008, 0.008), "0.75 0.75 0.78 1"),
-        _box("drawer_handle_r", (-d / 2 - 0.025, -w / 4 + 0.01, 0.03), (0.015, 0.008, 0.008), "0.75 0.75 0.78 1"),
-        f'<site name="drawer_handle_site" pos="{-d / 2 - 0.04:.4f} 0 0.03" size="0.01"/>',
-        "</body>",
-    ]
-    # Fingertips collide (contype 1) only with geoms that have conaffinity 1 and contype 2: the drawer front
-    # and handle; everything else is visual.
-    robot = panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=1, finger_conaffinity=2)
-    return f"""<mujoco model="drawer_kitchen">
+@dataclasses.dataclass(frozen=True, eq=False)
+class KitchenSpec:
+    """The kitchen's MJCF and what the env needs to know about it by name."""
+
+    xml: str
+    surface: dict[str, str]  # geom name -> surface class
+    roles: dict[str, list[str]]
+    layout: KitchenLayout
+
+
+def build_kitchen(layout: KitchenLayout | None = None) -> KitchenSpec:
+    """The whole kitchen with the Panda on `robot_mount` (placed at the first anchor; episodes move it)."""
+    layout = layout or KitchenLayout()
+    m = Mjcf()
+    m.raw('<light pos="0 0 3" dir="0 0 -1" directional="true"/>')
+    m.geom("floor", "plane", (0, 0, 0), (0, 0, 0.1), "floor")
+    m.box("back_wall", (fx.WALL_X, layout.y_min - 0.1, 0.0), (fx.WALL_X + 0.10, layout.y_max + 0.1, 2.6), "wall")
+    fx.counter_run(m, layout.y_min, layout.y_max, layout.sink_y, layout.drawer_y, layout.drawer_width)
+    fx.drawer_stack(m, layout.drawer_y, layout.drawer_width)
+    fx.sink(m, layout.sink_y)
+    fx.cooktop(m, layout.cooktop_y)
+    fx.microwave(m, layout.cooktop_y)
+    fx.upper_cabinet(m, "single_cabinet", layout.single_cabinet_y, layout.single_cabinet_width, doors=1)
+    fx.upper_cabinet(m, "double_cabinet", layout.double_cabinet_y, layout.double_cabinet_width, doors=2)
+    fx.coffee_machine(m, layout.coffee_y)
+    x, y = layout.anchor("drawer")
+    m.body("robot_mount", (x, y, MOUNT_HEIGHT_M))
+    m.box("pedestal", (-0.15, -0.15, -MOUNT_HEIGHT_M), (0.15, 0.15, 0.0), "appliance_dark")
+    m.raw(panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=0, finger_conaffinity=0))
+    m.end()
+    pairs = [(f, g, 1.5) for f in FINGERS for g in m.roles["interactive"]]
+    xml = f"""<mujoco model="kitchen">
   {panda.MJX_SCENE_SETTINGS}
   <worldbody>
-    <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="0 0 0.1" rgba="0.45 0.42 0.40 1" contype="0" conaffinity="0"/>
-    {chr(10).join(fixtures)}
-    {chr(10).join(drawer)}
-    <body name="robot_mount" pos="0 0 {MOUNT_HEIGHT_M}">
-      {robot}
-    </body>
+{m.xml()}
   </worldbody>
+  {contact_pairs(pairs)}
   {panda.panda_actuators_xml()}
 </mujoco>"""
+    return KitchenSpec(xml=xml, surface=dict(m.surface), roles={k: list(v) for k, v in m.roles.items()}, layout=layout)
+
+
+def palette_rgba(model, spec: KitchenSpec) -> np.ndarray:
+    """[n_palettes, ngeom, 4] float32 geom colours per palette (geoms the kitchen did not colour keep the
+    colour in the MJCF: the robot)."""
+    out = np.empty((len(PALETTES), model.ngeom, 4), np.float32)
+    classes = {c: i for i, c in enumerate(_PALETTE_CLASSES)}
+    for p, colours in enumerate(PALETTES):
+        out[p] = model.geom_rgba
+        for name, surface in spec.surface.items():
+            rgb = colours[classes[surface]] if surface in classes else FIXED_COLOURS[surface]
+            out[p, model.geom(name).id] = (*rgb, 1.0)
+    return out

@@ -107,6 +107,7 @@ def panda_body_xml(
             ),
             _tag(
                 "geom",
+                name=f"{prefix}{side}_fingertip",
                 type="box",
                 size=(0.01, 0.006, 0.02),
                 pos=(0, sign * 0.006, 0.03),

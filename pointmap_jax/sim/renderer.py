@@ -196,11 +196,13 @@ def render(
     width: int,
     *,
     tile: int = 4096,
+    rgba: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """One camera of one state -> (rgb uint8 [H, W, 3], depth float32 [H, W] metres, geom id int32 [H, W]).
 
     geom_xpos [ngeom, 3], geom_xmat [ngeom, 3, 3] or [ngeom, 9] (mjData / mjx.Data); cam_pos [3] and cam_rot
-    [3, 3] (MuJoCo camera axes in the world). Vmap over envs and cameras for batches.
+    [3, 3] (MuJoCo camera axes in the world); `rgba` [ngeom, 4] overrides the model's colours (per-episode
+    palettes; visibility stays the compiled scene's). Vmap over envs and cameras for batches.
     """
     geom_xpos = jnp.asarray(geom_xpos, jnp.float32)
     geom_xmat = jnp.asarray(geom_xmat, jnp.float32).reshape(-1, 3, 3)
@@ -217,7 +219,9 @@ def render(
     unit_n = normals / jnp.maximum(jnp.linalg.norm(normals, axis=-1, keepdims=True), 1e-12)
     unit_d = dirs / jnp.linalg.norm(dirs, axis=-1, keepdims=True)
     shade = scene.headlight_ambient + scene.headlight_diffuse * jnp.abs(jnp.sum(unit_n * unit_d, -1))
-    colour = jnp.asarray(scene.rgba)[jnp.maximum(ids, 0), :3] * jnp.clip(shade, 0.0, 1.0)[:, None]
+    colour = (
+        jnp.asarray(scene.rgba if rgba is None else rgba)[jnp.maximum(ids, 0), :3] * jnp.clip(shade, 0.0, 1.0)[:, None]
+    )
     rgb = jnp.where(hit[:, None], colour, 0.0)
     rgb = jnp.round(255.0 * jnp.clip(rgb, 0.0, 1.0)).astype(jnp.uint8).reshape(height, width, 3)
     return rgb, depth, jnp.where(hit, ids, -1).reshape(height, width)

@@ -1,6 +1,7 @@
 """The training loop behind `python train.py <config>`: validate, build the mesh and sharded state, load
 weights, resume, then step / log / checkpoint until num_train_steps."""
 
+import concurrent.futures
 import json
 import logging
 import math
@@ -166,14 +167,21 @@ def train(config: TrainConfig) -> list[dict]:
         last_log = time.perf_counter()
         pbar = tqdm.tqdm(range(start, config.num_train_steps), initial=start, total=config.num_train_steps,
                          disable=not is_main, desc=config.name, dynamic_ncols=True)  # fmt: skip
+        # The host builds batch step+1 while the device runs step: batches are pure functions of the step, so
+        # prefetching changes no result, and the loop waits on the loader only when it is slower than the step.
+        prefetch = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+        next_batch = prefetch.submit(loader.batch, start)
         for step in pbar:
-            local = loader.batch(step)
+            local = next_batch.result()
+            if step + 1 < config.num_train_steps:
+                next_batch = prefetch.submit(loader.batch, step + 1)
             if step == start and is_main and config.logging.save_camera_views:
                 _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
             state, info = train_step(state, sharding.put_batch(local, mesh), rng)
             loss = float(info["loss"])
             grad_norm = float(info["grad_norm"])
             if not (math.isfinite(loss) and math.isfinite(grad_norm)):
+                prefetch.shutdown(cancel_futures=True)
                 checkpointer.close()
                 raise TrainingError(
                     f"Non-finite {'loss' if not math.isfinite(loss) else 'gradient norm'} at step {step} "
@@ -202,5 +210,6 @@ def train(config: TrainConfig) -> list[dict]:
                 done % config.checkpoint.save_interval == 0 or done == config.num_train_steps
             ):
                 checkpointer.save(done, state, assets)
+        prefetch.shutdown()
         checkpointer.close()
     return records

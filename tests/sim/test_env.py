@@ -1,21 +1,56 @@
-"""Every registered task (Playground style): jit reset / step, no NaN, declared shapes, success semantics;
-and the observation's calibration against the scene's known geometry."""
+"""Every registered task (Playground style): jit reset / step, no NaN, declared shapes, success semantics
+against RoboCasa's thresholds; the fixture state machines; the observation's calibration against the scene's
+known geometry; per-episode placement and palettes."""
+
+import math
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim.env import make_env
-from pointmap_jax.sim.kitchen import COUNTER_FRONT_X, COUNTER_TOP_M, DRAWER_OPEN_STROKE_M
+from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
-from pointmap_jax.sim.tasks import TASKS
+from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 
 SIZE = 48
-# the state each task counts as solved (RoboCasa thresholds: openness >= 0.95 / <= 0.05)
-SUCCESS_STATE = {"OpenDrawer": 0.97, "CloseDrawer": 0.02}
+HALF_PI = math.pi / 2
+
+
+def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str):
+    """A configuration each task counts as solved, written from RoboCasa's thresholds (specs/robocasa.md §1.2):
+    doors at 0.95 / 0.02 of pi/2 (sign per hinge side), the drawer at 0.97 / 0.02 of 0.55 x depth, the lever
+    at 0.45 / 0 rad, the spout 40 degrees to the requested side, a knob at 1.0 / 0 rad, latched flags set."""
+    q, f = qpos, flags
+    drawer = fx.DRAWER_OPEN_STROKE_M
+    doors_single = (("single_door", 1.0), ("microwave_door", -1.0))
+    match task:
+        case "OpenDrawer" | "CloseDrawer":
+            q = q.at[h["qpos"]["drawer"]].set((0.97 if task == "OpenDrawer" else 0.02) * drawer)
+        case "OpenSingleDoor" | "CloseSingleDoor":
+            door, sign = doors_single[variant]
+            q = q.at[h["qpos"][door]].set(sign * (0.95 if task.startswith("Open") else 0.02) * HALF_PI)
+        case "OpenDoubleDoor" | "CloseDoubleDoor":
+            value = (0.95 if task.startswith("Open") else 0.02) * HALF_PI
+            q = q.at[h["qpos"]["double_door_r"]].set(value).at[h["qpos"]["double_door_l"]].set(-value)
+        case "TurnOnSinkFaucet" | "TurnOffSinkFaucet":
+            q = q.at[h["qpos"]["sink_lever"]].set(0.45 if task == "TurnOnSinkFaucet" else 0.0)
+        case "TurnSinkSpout":
+            q = q.at[h["qpos"]["sink_spout"]].set(math.radians(40) * (-1 if variant == 0 else 1))
+        case "TurnOnStove" | "TurnOffStove":
+            q = q.at[h["qpos"][f"knob_{fx.KNOBS[variant]}"]].set(1.0 if task == "TurnOnStove" else 0.0)
+        case "TurnOnMicrowave" | "TurnOffMicrowave":
+            f = f.at[FLAGS.index("microwave_on")].set(task == "TurnOnMicrowave")
+        case "CoffeePressButton":
+            f = f.at[FLAGS.index("coffee_on")].set(True)
+        case _:
+            raise AssertionError(f"no solved configuration written for {task}")
+    return q, f
 
 
 @pytest.fixture(scope="module")
@@ -36,6 +71,7 @@ def test_task_resets_steps_and_succeeds(env, fns, task):
     assert int(state.task) == index and not bool(success(state))
     state = step(state, jnp.asarray([0.2, 0.0, -0.1, 0.0, 0.0, 0.1, -1.0]))
     assert np.isfinite(np.asarray(state.data.qpos)).all() and int(state.steps) == 1
+    assert not bool(success(state))
     obs = observe(state)
     for cam in rig.CAMERAS:
         assert obs["images"][cam].shape == (SIZE, SIZE, 3) and obs["images"][cam].dtype == jnp.uint8
@@ -44,32 +80,90 @@ def test_task_resets_steps_and_succeeds(env, fns, task):
         geo.validate_calibration(np.asarray(obs["intrinsics"][cam]), np.asarray(obs["cam_to_base"][cam]))
     assert obs["ee_pos"].shape == (3,) and obs["ee_quat"].shape == (4,) and obs["joint_pos"].shape == (7,)
     assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree.leaves(obs))
-    solved = state.data.qpos.at[env.handles["drawer_qpos"]].set(SUCCESS_STATE[task] * DRAWER_OPEN_STROKE_M)
-    assert bool(success(state.replace(data=state.data.replace(qpos=solved))))
-    assert env.instruction(index).endswith("right drawer")
+    variant = int(state.variant)
+    qpos, flags = _solved(env.handles, state.data.qpos, state.flags, variant, task)
+    solved = state.replace(data=state.data.replace(qpos=qpos), flags=flags)
+    assert bool(success(solved)), f"{task} (variant {variant}) not solved by its success configuration"
+    assert env.instruction(index, variant) in TASKS[task].instructions
+
+
+def test_reset_places_the_robot_at_the_task_fixture(env, fns):
+    """The arm mount stands 0.20 m in front of the counter, aligned with the task's fixture (drawer: beside)."""
+    reset = fns[0]
+    layout = env.spec.layout
+    for task, fixture_y in (("TurnOnSinkFaucet", layout.sink_y), ("CoffeePressButton", layout.coffee_y),
+                            ("OpenDoubleDoor", layout.double_cabinet_y), ("TurnOnStove", layout.cooktop_y)):  # fmt: skip
+        state = reset(jax.random.key(3), env.tasks.index(task))
+        base = np.asarray(state.data.xpos[env.arm.base_body])
+        np.testing.assert_allclose(base, [-0.20, fixture_y, rig.MOUNT_HEIGHT_M], atol=1e-5)
+    state = reset(jax.random.key(3), env.tasks.index("OpenDrawer"))
+    base = np.asarray(state.data.xpos[env.arm.base_body])
+    assert base[1] - layout.drawer_y == pytest.approx(layout.drawer_width / 2 + 0.30, abs=1e-5)
+
+
+def test_microwave_and_coffee_state_machines(env, fns):
+    """A fingertip on the start button turns the microwave on, on the stop button off; an open door forces off;
+    the coffee machine latches on."""
+    h = env.handles
+    state = fns[0](jax.random.key(0), env.tasks.index("TurnOnMicrowave"))
+    data = state.data
+
+    def finger_at(geom_name):
+        pos = data.geom_xpos.at[jnp.asarray(h["fingertips"])].set(data.geom_xpos[h["geoms"][geom_name]])
+        return data.replace(geom_xpos=pos)
+
+    off = jnp.zeros(len(FLAGS), bool)
+    on = update_flags(h, finger_at("microwave_start_button"), off)
+    assert bool(on[FLAGS.index("microwave_on")]) and not bool(on[FLAGS.index("coffee_on")])
+    assert not bool(update_flags(h, data, off)[FLAGS.index("microwave_on")])  # nobody touches: stays off
+    assert bool(update_flags(h, data, on)[FLAGS.index("microwave_on")])  # stays on
+    assert not bool(update_flags(h, finger_at("microwave_stop_button"), on)[FLAGS.index("microwave_on")])
+    opened = data.replace(qpos=data.qpos.at[h["qpos"]["microwave_door"]].set(-0.3))
+    assert not bool(update_flags(h, opened, on)[FLAGS.index("microwave_on")])
+    coffee = update_flags(h, finger_at("coffee_start_button"), off)
+    assert bool(coffee[FLAGS.index("coffee_on")]) and bool(update_flags(h, data, coffee)[FLAGS.index("coffee_on")])
 
 
 def test_observed_depth_unprojects_onto_the_counter_top(env, fns):
     reset, _, observe, _ = fns
-    state = reset(jax.random.key(7), 0)
+    state = reset(jax.random.key(7), env.tasks.index("TurnOnSinkFaucet"))
     obs = observe(state)
-    top_in_base = COUNTER_TOP_M - rig.MOUNT_HEIGHT_M
-    counter_id = env.mj_model.geom("counter_top").id
-
+    top_in_base = fx.COUNTER_TOP_M - rig.MOUNT_HEIGHT_M
+    counter_ids = [env.mj_model.geom(g).id for g in ("counter_left", "counter_right", "counter_sink_front")]
+    pos, rot, _ = env.camera_world_poses(state)
     for cam in ("agentview_left", "agentview_right"):
         points, valid = geo.pointmap(obs["depth"][cam], obs["intrinsics"][cam], obs["cam_to_base"][cam], frame="base")
-        pos, rot, _ = env._camera_world_poses(state)
         i = rig.CAMERAS.index(cam)
         _, _, ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[i], rot[i], rig.FOVY_DEG[cam],
                            SIZE, SIZE)  # fmt: skip
-        top = (np.asarray(ids) == counter_id) & np.asarray(valid)
-        top &= np.asarray(points)[..., 0] > COUNTER_FRONT_X + 0.005  # the top face, not the slab's front face
+        top = np.isin(np.asarray(ids), counter_ids) & np.asarray(valid)
+        # the top face only: not the slab's front face (world x = 0) or its sides at the sink cut-out
+        world = np.asarray(points) + np.asarray(state.mount_pos)  # the base frame is the mount's, unrotated
+        top &= (world[..., 0] > 0.005) & (np.abs(world[..., 1] - env.spec.layout.sink_y) > fx.SINK_HALF_Y + 0.025)
         assert top.sum() > 20
         assert np.abs(np.asarray(points)[top][:, 2] - top_in_base).max() < 2e-3
 
 
-def test_unknown_task_and_jitter_are_named():
+def test_palettes_follow_the_style_and_match_mujoco_colours(env):
+    env_unseen = make_env("TurnOnSinkFaucet", style="unseen", image_size=SIZE)
+    keys = jax.random.split(jax.random.key(0), 16)
+    unseen = np.asarray(jax.vmap(env_unseen.reset)(keys).palette)
+    assert set(unseen) <= set(UNSEEN_PALETTES)
+    env_seen = env
+    seen_state = jax.vmap(env_seen.reset)(keys)
+    assert set(np.asarray(seen_state.palette)) <= set(SEEN_PALETTES) and len(set(np.asarray(seen_state.palette))) > 1
+    one = jax.tree.map(lambda x: x[0], seen_state)
+    model, data = env_seen.to_mujoco(one)
+    counter = model.geom("counter_left").id
+    np.testing.assert_allclose(model.geom_rgba[counter], env_seen.palettes[int(one.palette), counter])
+    np.testing.assert_allclose(data.xpos[model.body("robot_mount").id], np.asarray(one.mount_pos), atol=1e-6)
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot_mount") == env_seen.handles["mount_body"]
+
+
+def test_unknown_task_jitter_and_style_are_named():
     with pytest.raises(ValueError, match="OpenDraw"):
         make_env("OpenDraw")
     with pytest.raises(ValueError, match="camera_jitter"):
         make_env("OpenDrawer", camera_jitter="medium")
+    with pytest.raises(ValueError, match="style"):
+        make_env("OpenDrawer", style="new")
