@@ -4,7 +4,7 @@ camera-frames/s (3 cameras, RGB-D) for several batch sizes.
     python -m benchmarks.sim_bench [--batch 1 8 64] [--image-size 128] [--steps 5]
 
 Steps and renders are timed separately (each jitted and vmapped over the batch, median of repeated runs
-after warm-up, block_until_ready). Tasks: every registered task, mixed in the batch.
+after warm-up, block_until_ready). Tasks: every task of one kitchen family (`--family`), mixed in the batch.
 """
 
 import argparse
@@ -22,8 +22,10 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--steps", type=int, default=5, help="control steps per timed call (lax.scan)")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--family", default="kitchen", choices=("kitchen", "kitchen_objects"))
     args = parser.parse_args()
-    env = make_env(sorted(TASKS), camera_jitter="low", image_size=args.image_size)
+    tasks = [t for t in sorted(TASKS) if TASKS[t].family == args.family]
+    env = make_env(tasks, camera_jitter="low", image_size=args.image_size)
     reset = jax.jit(jax.vmap(env.reset))
 
     @jax.jit
@@ -56,7 +58,7 @@ def main() -> None:
             f"frames/s, {row['env_steps_per_s_with_rendering']:9.1f} env-steps/s with rendering",
             flush=True,
         )
-    print(f"wrote {write_record('sim_bench', {'rows': rows, 'steps_per_call': args.steps})}")
+    print(f"wrote {write_record('sim_bench', {'family': args.family, 'rows': rows, 'steps_per_call': args.steps})}")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from mujoco import mjx
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim import objects as obj
 from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
 from pointmap_jax.sim.kitchen import (
     FINGERS,
@@ -63,8 +64,14 @@ class EnvState:
     key: jax.Array
 
 
-def _handles(model: mujoco.MjModel) -> dict:
-    """Static ids the tasks use (Python ints / numpy constants, closed over by the jitted functions)."""
+def _handles(model: mujoco.MjModel, spec: KitchenSpec, instances: str) -> dict:
+    """Static ids and constants the tasks use (Python ints / numpy arrays, closed over by the jitted functions)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)  # fixture sites are static: their qpos0 positions hold in every episode
+    free = [model.body(b) for b in ("obj_box", "obj_sphere", "obj_capsule", "plate", "pan", "mug", "distractor")
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) >= 0]  # fmt: skip
+    sizes, proxies, rgb = obj.category_table(instances)
+    supports = spec.roles["support"] + [g for g in ("plate_base", "pan_base", "mug_base") if g in spec.surface]
     return {
         "qpos": {k: int(model.jnt_qposadr[model.joint(j).id]) for k, j in _JOINTS.items()},
         "geoms": {g: model.geom(g).id for g in _GEOMS},
@@ -73,6 +80,16 @@ def _handles(model: mujoco.MjModel) -> dict:
         "ee_site": model.site("panda_ee").id,
         "wrist_camera": model.camera("panda_wrist").id,
         "mount_body": model.body("robot_mount").id,
+        "layout": spec.layout,
+        "site_pos": {model.site(i).name: np.asarray(data.site_xpos[i], np.float32) for i in range(model.nsite)},
+        "sites": {model.site(i).name: i for i in range(model.nsite)},
+        "free_qpos": {b.name: int(model.jnt_qposadr[model.body_jntadr[b.id]]) for b in free},
+        "bodies": {b.name: b.id for b in free},
+        "support_geoms": {g: model.geom(g).id for g in supports},
+        "proxy_geoms": np.asarray([model.geom(f"obj_{p}").id for p in obj.PROXIES] if free else [], np.int32),
+        "category_sizes": sizes,
+        "category_proxy": proxies,
+        "category_rgb": rgb,
     }
 
 
@@ -101,10 +118,28 @@ class KitchenEnv:
     def horizons(self) -> jax.Array:
         return jnp.asarray([TASKS[t].horizon for t in self.tasks], jnp.int32)
 
+    @property
+    def has_objects(self) -> bool:
+        return len(self.handles["proxy_geoms"]) > 0
+
     def model(self, state: EnvState) -> mjx.Model:
-        """This episode's model: the compiled one with the arm mount moved to the episode's anchor."""
+        """This episode's model: the compiled one with the arm mount moved to the episode's anchor and, in the
+        objects kitchen, the target proxy at its category's size."""
         body_pos = self.mjx_model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
-        return self.mjx_model.replace(body_pos=body_pos)
+        model = self.mjx_model.replace(body_pos=body_pos)
+        if self.has_objects:
+            geom = jnp.asarray(self.handles["proxy_geoms"])[jnp.asarray(self.handles["category_proxy"])[state.variant]]
+            size = jnp.asarray(self.handles["category_sizes"])[state.variant]
+            model = model.replace(geom_size=model.geom_size.at[geom].set(size))
+        return model
+
+    def episode_rgba(self, state: EnvState) -> jax.Array:
+        """[ngeom, 4] colours of this episode: its palette, and the target object's category colour."""
+        rgba = jnp.asarray(self.palettes)[state.palette]
+        if self.has_objects:
+            geom = jnp.asarray(self.handles["proxy_geoms"])[jnp.asarray(self.handles["category_proxy"])[state.variant]]
+            rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles["category_rgb"])[state.variant])
+        return rgba
 
     def reset(self, key: jax.Array, task: jax.Array | None = None) -> EnvState:
         """A new episode: the task (uniform over env.tasks unless `task` gives its index) and its variant and
@@ -164,9 +199,11 @@ class KitchenEnv:
         d, size = state.data, self.image_size
         pos, rot, base_from_world = self.camera_world_poses(state)
         fovy = jnp.asarray([rig.FOVY_DEG[c] for c in self.cameras])
-        rgba = jnp.asarray(self.palettes)[state.palette]
+        rgba, geom_size = self.episode_rgba(state), self.model(state).geom_size
         rgb, depth, _ = jax.vmap(
-            lambda p, r, f: render(self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048, rgba=rgba)
+            lambda p, r, f: render(
+                self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048, rgba=rgba, geom_size=geom_size
+            )
         )(pos, rot, fovy)
         world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
         cam_to_base = geo.compose(base_from_world[None], world_from_cam)
@@ -189,7 +226,8 @@ class KitchenEnv:
         render it with `mujoco.Renderer`."""
         model = mujoco.MjModel.from_xml_string(self.spec.xml)
         model.body_pos[self.handles["mount_body"]] = np.asarray(state.mount_pos)
-        model.geom_rgba[:] = self.palettes[int(state.palette)]
+        model.geom_size[:] = np.asarray(self.model(state).geom_size)
+        model.geom_rgba[:] = np.asarray(self.episode_rgba(state))
         data = mujoco.MjData(model)
         data.qpos[:], data.qvel[:], data.ctrl[:] = (
             np.asarray(x) for x in (state.data.qpos, state.data.qvel, state.data.ctrl)
@@ -204,11 +242,13 @@ def make_env(
     camera_jitter: str = "none",
     image_size: int = 128,
     style: str = "seen",
+    instances: str = "A",
     layout: KitchenLayout | None = None,
     controller: ControllerConfig | None = None,
 ) -> KitchenEnv:
     """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
-    `style`: "seen" palettes (training) or the two held-out "unseen" ones."""
+    `style`: "seen" palettes (training) or the two held-out "unseen" ones; `instances`: object instance split
+    "A" (training sizes) or "B" (held-out sizes)."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -222,7 +262,8 @@ def make_env(
     if style not in STYLES:
         raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}.")
     os.environ.setdefault("MUJOCO_GL", "egl")
-    spec = build_kitchen(layout)
+    (family,) = families
+    spec = build_kitchen(layout, objects=family == "kitchen_objects")
     model = mujoco.MjModel.from_xml_string(spec.xml)
     width = max(len(TASKS[t].instructions) for t in names)
     anchors = np.zeros((len(names), width, 3), np.float32)
@@ -233,6 +274,7 @@ def make_env(
     return KitchenEnv(
         tasks=names, camera_jitter=camera_jitter, image_size=image_size, style=style, spec=spec, mj_model=model,
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
-        scene=RenderScene.from_model(model), handles=_handles(model), palettes=palette_rgba(model, spec),
+        scene=RenderScene.from_model(model), handles=_handles(model, spec, instances),
+        palettes=palette_rgba(model, spec),
         anchors=anchors,
     )  # fmt: skip

@@ -19,6 +19,7 @@ import dataclasses
 import numpy as np
 
 from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim import objects as obj
 from pointmap_jax.sim import panda
 from pointmap_jax.sim.cameras import MOUNT_HEIGHT_M
 from pointmap_jax.sim.mjcf import Mjcf, contact_pairs
@@ -47,7 +48,9 @@ UNSEEN_PALETTES = (len(PALETTES) - 2, len(PALETTES) - 1)
 # Surface classes that keep one colour in every palette.
 FIXED_COLOURS = {
     "floor_trim": (0.15, 0.15, 0.15), "glass": (0.12, 0.12, 0.14), "burner": (0.05, 0.05, 0.05),
-    "start": (0.15, 0.70, 0.25), "stop": (0.80, 0.15, 0.12),
+    "start": (0.15, 0.70, 0.25), "stop": (0.80, 0.15, 0.12), "ceramic": (0.95, 0.95, 0.93),
+    "ceramic_accent": (0.25, 0.45, 0.70), "metal_dark": (0.22, 0.22, 0.24), "distractor": (0.55, 0.35, 0.65),
+    "food_box": (0.9, 0.8, 0.5), "food_round": (0.8, 0.2, 0.1), "food_long": (0.9, 0.8, 0.3),
 }  # fmt: skip
 
 
@@ -56,7 +59,7 @@ class KitchenLayout:
     """Fixture positions along the run (y of each fixture's centre, metres) and the run's extent."""
 
     y_min: float = -2.45
-    y_max: float = 2.0
+    y_max: float = 2.8  # the far end (y > 2.05) parks objects an episode does not use
     drawer_y: float = -2.10
     drawer_width: float = 0.5
     sink_y: float = -1.35
@@ -90,8 +93,9 @@ class KitchenSpec:
     layout: KitchenLayout
 
 
-def build_kitchen(layout: KitchenLayout | None = None) -> KitchenSpec:
-    """The whole kitchen with the Panda on `robot_mount` (placed at the first anchor; episodes move it)."""
+def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False) -> KitchenSpec:
+    """The whole kitchen with the Panda on `robot_mount` (placed at the first anchor; episodes move it); with
+    `objects`, also the free objects of the pick-and-place and mug tasks and their contact pairs."""
     layout = layout or KitchenLayout()
     m = Mjcf()
     m.raw('<light pos="0 0 3" dir="0 0 -1" directional="true"/>')
@@ -111,6 +115,15 @@ def build_kitchen(layout: KitchenLayout | None = None) -> KitchenSpec:
     m.raw(panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=0, finger_conaffinity=0))
     m.end()
     pairs = [(f, g, 1.5) for f in FINGERS for g in m.roles["interactive"]]
+    if objects:
+        bottoms = obj.add_objects(m)
+        receptacles = m.roles["receptacle"]
+        for name, geoms in bottoms.items():
+            supports = obj.SUPPORTS.get(name, tuple(m.roles["support"]))
+            pairs += [(g, s, 1.0) for g in geoms for s in supports]
+            if name.startswith("obj_"):
+                pairs += [(g, r, 1.0) for g in geoms for r in receptacles]
+        pairs += [(f, g, 1.5) for f in FINGERS for g in m.roles["object"]]
     xml = f"""<mujoco model="kitchen">
   {panda.MJX_SCENE_SETTINGS}
   <worldbody>

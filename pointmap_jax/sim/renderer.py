@@ -165,12 +165,13 @@ def camera_rays(cam_pos, cam_rot, fovy_deg, height: int, width: int):
     return cam_pos, dirs.reshape(-1, 3) @ cam_rot.T
 
 
-def _trace(scene: RenderScene, geom_xpos, geom_xmat, origin, dirs):
+def _trace(scene: RenderScene, geom_xpos, geom_xmat, origin, dirs, geom_size=None):
     """dirs [N, 3] -> (t [N], geom id [N], world normal [N, 3])."""
     best_t = jnp.full(dirs.shape[:1], _INF)
     best_id = jnp.full(dirs.shape[:1], -1, jnp.int32)
     best_n = jnp.zeros_like(dirs)
     for name, ids, sizes in scene.groups:
+        sizes = sizes if geom_size is None else geom_size[ids]
         pos, rot = geom_xpos[ids], geom_xmat[ids]  # [n, 3], [n, 3, 3]
         o_local = jnp.einsum("nji,nj->ni", rot, origin[None] - pos)  # R^T (o - p)
         d_local = jnp.einsum("nji,rj->rni", rot, dirs)  # [N, n, 3]
@@ -197,12 +198,14 @@ def render(
     *,
     tile: int = 4096,
     rgba: jax.Array | None = None,
+    geom_size: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """One camera of one state -> (rgb uint8 [H, W, 3], depth float32 [H, W] metres, geom id int32 [H, W]).
 
     geom_xpos [ngeom, 3], geom_xmat [ngeom, 3, 3] or [ngeom, 9] (mjData / mjx.Data); cam_pos [3] and cam_rot
-    [3, 3] (MuJoCo camera axes in the world); `rgba` [ngeom, 4] overrides the model's colours (per-episode
-    palettes; visibility stays the compiled scene's). Vmap over envs and cameras for batches.
+    [3, 3] (MuJoCo camera axes in the world); `rgba` [ngeom, 4] and `geom_size` [ngeom, 3] override the
+    model's colours and sizes (per-episode palettes and object sizes; visibility and geom types stay the
+    compiled scene's). Vmap over envs and cameras for batches.
     """
     geom_xpos = jnp.asarray(geom_xpos, jnp.float32)
     geom_xmat = jnp.asarray(geom_xmat, jnp.float32).reshape(-1, 3, 3)
@@ -211,7 +214,8 @@ def render(
     n = dirs.shape[0]
     pad = (-n) % tile
     tiles = jnp.pad(dirs, ((0, pad), (0, 0))).reshape(-1, tile, 3)
-    t, ids, normals = jax.lax.map(lambda d: _trace(scene, geom_xpos, geom_xmat, origin, d), tiles)
+    sizes = None if geom_size is None else jnp.asarray(geom_size, jnp.float32)
+    t, ids, normals = jax.lax.map(lambda d: _trace(scene, geom_xpos, geom_xmat, origin, d, sizes), tiles)
     t, ids, normals = t.reshape(-1)[:n], ids.reshape(-1)[:n], normals.reshape(-1, 3)[:n]
     hit = jnp.isfinite(t)
     depth = jnp.where(hit, t, 0.0).reshape(height, width)

@@ -13,6 +13,7 @@ import pytest
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim import objects
 from pointmap_jax.sim.env import make_env
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
@@ -20,6 +21,7 @@ from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 
 SIZE = 48
 HALF_PI = math.pi / 2
+FIXTURE_TASKS = sorted(t for t in TASKS if TASKS[t].family == "kitchen")
 
 
 def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str):
@@ -46,8 +48,6 @@ def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str)
             q = q.at[h["qpos"][f"knob_{fx.KNOBS[variant]}"]].set(1.0 if task == "TurnOnStove" else 0.0)
         case "TurnOnMicrowave" | "TurnOffMicrowave":
             f = f.at[FLAGS.index("microwave_on")].set(task == "TurnOnMicrowave")
-        case "CoffeePressButton":
-            f = f.at[FLAGS.index("coffee_on")].set(True)
         case _:
             raise AssertionError(f"no solved configuration written for {task}")
     return q, f
@@ -55,7 +55,7 @@ def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str)
 
 @pytest.fixture(scope="module")
 def env():
-    return make_env(sorted(TASKS), camera_jitter="low", image_size=SIZE)
+    return make_env(FIXTURE_TASKS, camera_jitter="low", image_size=SIZE)
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def fns(env):
     return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.observe), jax.jit(env.success)
 
 
-@pytest.mark.parametrize("task", sorted(TASKS))
+@pytest.mark.parametrize("task", FIXTURE_TASKS)
 def test_task_resets_steps_and_succeeds(env, fns, task):
     reset, step, observe, success = fns
     index = env.tasks.index(task)
@@ -91,8 +91,8 @@ def test_reset_places_the_robot_at_the_task_fixture(env, fns):
     """The arm mount stands 0.20 m in front of the counter, aligned with the task's fixture (drawer: beside)."""
     reset = fns[0]
     layout = env.spec.layout
-    for task, fixture_y in (("TurnOnSinkFaucet", layout.sink_y), ("CoffeePressButton", layout.coffee_y),
-                            ("OpenDoubleDoor", layout.double_cabinet_y), ("TurnOnStove", layout.cooktop_y)):  # fmt: skip
+    for task, fixture_y in (("TurnOnSinkFaucet", layout.sink_y), ("TurnOnMicrowave", layout.cooktop_y),
+                            ("OpenDoubleDoor", layout.double_cabinet_y)):  # fmt: skip
         state = reset(jax.random.key(3), env.tasks.index(task))
         base = np.asarray(state.data.xpos[env.arm.base_body])
         np.testing.assert_allclose(base, [-0.20, fixture_y, rig.MOUNT_HEIGHT_M], atol=1e-5)
@@ -120,7 +120,7 @@ def test_microwave_and_coffee_state_machines(env, fns):
     assert not bool(update_flags(h, finger_at("microwave_stop_button"), on)[FLAGS.index("microwave_on")])
     opened = data.replace(qpos=data.qpos.at[h["qpos"]["microwave_door"]].set(-0.3))
     assert not bool(update_flags(h, opened, on)[FLAGS.index("microwave_on")])
-    coffee = update_flags(h, finger_at("coffee_start_button"), off)
+    coffee = update_flags(h, finger_at("coffee_start_button"), off)  # the button exists in both kitchens
     assert bool(coffee[FLAGS.index("coffee_on")]) and bool(update_flags(h, data, coffee)[FLAGS.index("coffee_on")])
 
 
@@ -146,6 +146,7 @@ def test_observed_depth_unprojects_onto_the_counter_top(env, fns):
 
 def test_palettes_follow_the_style_and_match_mujoco_colours(env):
     env_unseen = make_env("TurnOnSinkFaucet", style="unseen", image_size=SIZE)
+    assert len(TASKS) == 24 and len(FIXTURE_TASKS) + len(OBJECT_TASKS) == 24
     keys = jax.random.split(jax.random.key(0), 16)
     unseen = np.asarray(jax.vmap(env_unseen.reset)(keys).palette)
     assert set(unseen) <= set(UNSEEN_PALETTES)
@@ -167,3 +168,89 @@ def test_unknown_task_jitter_and_style_are_named():
         make_env("OpenDrawer", camera_jitter="medium")
     with pytest.raises(ValueError, match="style"):
         make_env("OpenDrawer", style="new")
+
+
+# -- the objects kitchen: pick-and-place and mug tasks ----------------------------------------------------------
+OBJECT_TASKS = sorted(t for t in TASKS if TASKS[t].family == "kitchen_objects")
+
+
+@pytest.fixture(scope="module")
+def objects_env():
+    return make_env(OBJECT_TASKS, image_size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def objects_fns(objects_env):
+    env = objects_env
+    return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.success), jax.jit(lambda s, q: mjx_forward(env, s, q))
+
+
+def mjx_forward(env, state, qpos):
+    from mujoco import mjx
+
+    return state.replace(data=mjx.forward(env.model(state), state.data.replace(qpos=qpos)))
+
+
+def _free_pos(env, qpos, body, pos):
+    adr = env.handles["free_qpos"][body]
+    return (
+        qpos.at[adr : adr + 3].set(jnp.asarray(pos, jnp.float32)).at[adr + 3 : adr + 7].set(jnp.asarray([1.0, 0, 0, 0]))
+    )
+
+
+def _object_solved(env, state, task):
+    """World positions that satisfy each task, from RoboCasa's definitions: inside the cabinet / basin, resting
+    on the counter, on the plate or in the pan; the mug at the dispenser's receptacle site."""
+    h, q = env.handles, state.data.qpos
+    variant = int(state.variant)
+    proxy = objects.PROXIES[int(h["category_proxy"][variant])]
+    size = h["category_sizes"][variant]
+    rest = size[2] if proxy == "box" else size[0]
+    target = f"obj_{proxy}"
+    layout = env.spec.layout
+    body = {b: np.asarray(state.data.xpos[i]) for b, i in h["bodies"].items()}
+    plate_top = body["plate"][2] + 0.006
+    match task:
+        case "PnPCounterToCabinet":
+            q = _free_pos(env, q, target, (0.45, layout.single_cabinet_y, fx.UPPER_BOTTOM_M + 0.02 + rest + 0.001))
+        case "PnPCabinetToCounter":
+            q = _free_pos(env, q, target, (0.35, layout.single_cabinet_y + 0.1, fx.COUNTER_TOP_M + rest + 0.001))
+        case "PnPCounterToSink":
+            q = _free_pos(env, q, target, (0.30, layout.sink_y, fx.SINK_BOTTOM_Z + rest + 0.001))
+        case "PnPSinkToCounter" | "PnPCounterToMicrowave" | "PnPMicrowaveToCounter" | "PnPStoveToCounter":
+            q = _free_pos(env, q, target, (body["plate"][0] + 0.01, body["plate"][1], plate_top + rest + 0.001))
+        case "PnPCounterToStove":
+            q = _free_pos(
+                env, q, target, (body["pan"][0], body["pan"][1] - 0.02, body["pan"][2] + 0.005 + rest + 0.001)
+            )
+        case "CoffeeSetupMug":
+            site = h["site_pos"]["coffee_receptacle"]
+            q = _free_pos(env, q, "mug", (site[0] + 0.01, site[1], site[2] + 0.005))
+        case "CoffeeServeMug":
+            q = _free_pos(env, q, "mug", (0.25, layout.coffee_y + 0.3, fx.COUNTER_TOP_M + 0.0045))
+        case "CoffeePressButton":
+            return state.replace(flags=state.flags.at[FLAGS.index("coffee_on")].set(True)), q
+        case _:
+            raise AssertionError(f"no solved configuration written for {task}")
+    return state, q
+
+
+@pytest.mark.parametrize("task", OBJECT_TASKS)
+def test_object_task_resets_settles_and_succeeds(objects_env, objects_fns, task):
+    env = objects_env
+    reset, step, success, forward = objects_fns
+    index = env.tasks.index(task)
+    state = reset(jax.random.key(index), index)
+    assert not bool(success(state))
+    before = np.asarray(state.data.xpos)
+    for _ in range(3):
+        state = step(state, jnp.zeros(7).at[6].set(-1.0))
+    assert np.isfinite(np.asarray(state.data.qpos)).all() and not bool(success(state))
+    for name, i in env.handles["bodies"].items():  # objects rest where the task put them
+        assert np.linalg.norm(np.asarray(state.data.xpos[i]) - before[i]) < 0.01, f"{task}: {name} moved"
+    solved, qpos = _object_solved(env, state, task)
+    solved = forward(solved, qpos)
+    assert bool(success(solved)), f"{task} (variant {int(state.variant)}) not solved by its success configuration"
+    instruction = env.instruction(index, int(state.variant))
+    if task.startswith("PnP"):
+        assert objects.CATEGORIES[int(state.variant)].name in instruction

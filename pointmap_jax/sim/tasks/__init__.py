@@ -120,4 +120,4 @@ def update_flags(h: dict, data, flags: jax.Array) -> jax.Array:
     return flags.at[FLAGS.index("microwave_on")].set(on).at[FLAGS.index("coffee_on")].set(coffee_on)
 
 
-from pointmap_jax.sim.tasks import coffee, doors, drawers, microwave, sink, stove  # noqa: E402,F401  (registers)
+from pointmap_jax.sim.tasks import coffee, doors, drawers, microwave, pnp, sink, stove  # noqa: E402,F401  (registers)
