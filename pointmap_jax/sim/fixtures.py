@@ -10,8 +10,9 @@ writes into an `Mjcf` and names its parts `<fixture>_<part>`; joints follow Robo
 * microwave door: hinged at its left edge, opens with a negative angle (-pi/2 .. 0), damping 2,
   frictionloss 2; start and stop buttons are static boxes on the keypad.
 * sink: water lever (hinge about y, 0 .. 0.52 rad, positive lifts the lever's tip), spout yaw (hinge about
-  z, +-pi/2, negative = left); both damped 10, the lever held by friction.
-* cooktop: four burners with place sites and one unlimited knob hinge (about z) per burner, damping 1.
+  z, +-pi/2, negative = left); both damped 1 (RoboCasa: 10, on heavier parts), the lever held by friction.
+* cooktop: four burners with place sites and one unlimited knob hinge (about z) per burner; damping 0.05 and
+  frictionloss 0.02 (RoboCasa: damping 1), so that a parallel-jaw pinch can turn it.
 * coffee machine: static, a start button on the dispenser head, a receptacle site under the dispenser.
 Roles: fingertips touch `interactive` parts; objects rest on `support` parts.
 """
@@ -254,7 +255,7 @@ def sink(m: Mjcf, y: float) -> None:
     fx = (xb + COUNTER_DEPTH_M) / 2 + 0.01
     m.geom("sink_faucet_column", "cylinder", (fx, y, top + 0.09), (0.022, 0.09), "metal")
     m.body("sink_spout", (fx, y, top + 0.15)).joint(
-        "sink_spout_joint", "hinge", (0, 0, 1), range_=(-math.pi / 2, math.pi / 2), damping=10
+        "sink_spout_joint", "hinge", (0, 0, 1), range_=(-math.pi / 2, math.pi / 2), damping=1
     )
     m.inertial(0.1, (1e-4, 1e-4, 1e-4))
     m.geom(
@@ -270,7 +271,7 @@ def sink(m: Mjcf, y: float) -> None:
     m.site("sink_spout_site", (-0.17, 0, 0))
     m.end()
     m.body("sink_lever", (fx, y, top + 0.21)).joint(
-        "sink_lever_joint", "hinge", (0, 1, 0), range_=(0.0, 0.52), damping=10, frictionloss=0.5
+        "sink_lever_joint", "hinge", (0, 1, 0), range_=(0.0, 0.52), damping=1, frictionloss=0.5
     )
     m.inertial(0.05, (1e-4, 1e-4, 1e-4), pos=(-0.05, 0, 0))
     m.box("sink_lever_arm", (-0.12, -0.009, -0.008), (0.0, 0.009, 0.008), "metal", "interactive")
@@ -294,7 +295,7 @@ def cooktop(m: Mjcf, y: float) -> None:
         m.site(f"burner_{loc}_place", (bx, y + by, top + 0.02))
     for loc in KNOBS:
         m.body(f"knob_{loc}", (KNOB_X, y + KNOB_OFFSETS_Y[loc], top + 0.015))
-        m.joint(f"knob_{loc}_joint", "hinge", (0, 0, 1), damping=1)
+        m.joint(f"knob_{loc}_joint", "hinge", (0, 0, 1), damping=0.05, frictionloss=0.02)
         m.inertial(0.05, (1e-4, 1e-4, 1e-4))
         m.geom(f"knob_{loc}_base", "cylinder", (0, 0, 0.006), (0.022, 0.006), "metal")
         m.box(f"knob_{loc}_grip", (-0.022, -0.006, 0.012), (0.022, 0.006, 0.036), "metal", "interactive")

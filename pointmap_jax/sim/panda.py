@@ -128,7 +128,7 @@ def panda_actuators_xml(prefix: str = "panda_") -> str:
         for i, ((lo, hi), kp, kv) in enumerate(zip(JOINT_LIMITS, KP, KV, strict=True))
     ]
     acts.append(
-        _tag("position", name=f"{prefix}gripper", joint=f"{prefix}finger_left", kp=200, kv=20, ctrlrange=FINGER_RANGE)
+        _tag("position", name=f"{prefix}gripper", joint=f"{prefix}finger_left", kp=2000, kv=60, ctrlrange=FINGER_RANGE)
     )
     coupling = _tag("joint", joint1=f"{prefix}finger_left", joint2=f"{prefix}finger_right", polycoef=(0, 1, 0, 0, 0))
     return "<actuator>\n" + "\n".join(acts) + "\n</actuator>\n<equality>" + coupling + "</equality>"

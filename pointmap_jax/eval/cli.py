@@ -1,0 +1,72 @@
+"""`python eval.py`: argument parsing, the policy (a checkpoint or a builtin), the run, the results."""
+
+import argparse
+import json
+import pathlib
+import time
+
+from pointmap_jax.eval import rollout, tables
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="eval.py", description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("config", nargs="?", help="the training config name of --checkpoint (for the record)")
+    parser.add_argument("--checkpoint", help="a checkpoint step directory written by train.py")
+    parser.add_argument("--policy", choices=rollout.BUILTIN_POLICIES, help="a builtin policy instead of a checkpoint")
+    parser.add_argument("--tasks", default="all", help="'all', a category (e.g. Doors) or comma-separated tasks")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--cameras", default="fixed", choices=sorted(rollout.CAMERA_PROTOCOLS))
+    parser.add_argument("--execute-steps", type=int, default=25, help="actions executed per predicted chunk")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--max-steps", type=int, default=None, help="cap every task's horizon (smoke runs)")
+    parser.add_argument("--style", default="unseen", choices=("seen", "unseen"), help="kitchen palettes")
+    parser.add_argument("--instances", default="B", choices=("A", "B"), help="object instance split")
+    parser.add_argument("--tokenizer", help="PaliGemma SentencePiece model, for checkpoints that take text prompts")
+    parser.add_argument("--out", default="eval_out")
+    args = parser.parse_args(argv)
+    if (args.checkpoint is None) == (args.policy is None):
+        parser.error("give exactly one of --checkpoint DIR or --policy {expert,random,zero}")
+    return args
+
+
+def _policy(args):
+    if args.policy:
+        return args.policy, None
+    from pointmap_jax.serving.policy import Policy
+
+    policy = Policy.from_checkpoint(args.checkpoint, tokenizer=args.tokenizer)
+    prompt_fn = None
+    if policy.tokenizer is None:  # checkpoints trained on pre-tokenized prompts get the training default: ids
+        import numpy as np
+
+        length = policy.config.max_token_len
+
+        def prompt_fn(text: str) -> dict:
+            ids = np.zeros(length, np.int32)
+            words = [2 + (sum(map(ord, w)) % 61) for w in text.split()][: length - 1]
+            ids[0], ids[1 : 1 + len(words)] = 2, words
+            return {"tokenized_prompt": ids, "tokenized_prompt_mask": ids != 0}
+
+    return policy, prompt_fn
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    config = rollout.EvalConfig(
+        tasks=tables.resolve_tasks(args.tasks), episodes=args.episodes, cameras=args.cameras,
+        execute_steps=args.execute_steps, seed=args.seed, image_size=args.image_size, max_steps=args.max_steps,
+        style=args.style, instances=args.instances,
+    )  # fmt: skip
+    policy, prompt_fn = _policy(args)
+    start = time.perf_counter()
+    episodes = rollout.evaluate(config, policy, prompt_fn=prompt_fn)
+    wall = time.perf_counter() - start
+    out = pathlib.Path(args.out)
+    summary = tables.write_results(episodes, out)
+    run = {"config": args.config, "checkpoint": args.checkpoint, "policy": args.policy or "checkpoint",
+           "eval": {k: v for k, v in vars(config).items()}, "wall_s": wall}  # fmt: skip
+    (out / "run.json").write_text(json.dumps(run, indent=2, default=list))
+    print(tables.markdown_table(summary))
+    print(f"{len(episodes)} episodes in {wall:.1f} s; results in {out}/")
+    return summary

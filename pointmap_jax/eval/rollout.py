@@ -1,0 +1,206 @@
+"""Batched closed-loop evaluation: many environments (mixed tasks of one kitchen family) advance together.
+
+Every `execute_steps` control steps the policy gives each live environment an action chunk; the env steps of
+a chunk run on device in one `lax.scan`, environments freeze once they succeed (RoboCasa's any-time success
+with early termination) or reach their task's horizon. Policies:
+
+* `expert`: the scripted experts (`sim.experts`), acting every step inside the scan (no host round trip);
+* `random`: uniform actions in [-1, 1] with a random gripper; `zero`: no motion, gripper open;
+* a trained checkpoint (`serving.Policy`): once per chunk per env on the host, through exactly the serving
+  transforms (normalisation from the checkpoint's assets, geometry on device inside `sample_actions`).
+
+Camera protocols: `fixed` (RoboCasa's reference poses), `randomized` (per-episode `low` jitter, the paper's
+randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_pose`). Episode seeds are
+(seed, task, episode index) and every episode records its seed, camera poses and step count.
+"""
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tqdm
+
+from pointmap_jax import geometry as geo
+from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim.env import EnvState, KitchenEnv, make_env
+from pointmap_jax.sim.experts import ExpertState, expert_action
+from pointmap_jax.sim.tasks import TASKS
+
+CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "unseen": "none"}
+BUILTIN_POLICIES = ("expert", "random", "zero")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    tasks: tuple[str, ...]
+    episodes: int = 50
+    cameras: str = "fixed"
+    execute_steps: int = 25
+    seed: int = 0
+    image_size: int = 128
+    max_steps: int | None = None  # cap on every task's horizon (smoke runs); None = RoboCasa's horizons
+    style: str = "unseen"  # the held-out palettes, as RoboCasa evaluates on its two held-out styles
+    instances: str = "B"  # held-out object instances
+
+    def __post_init__(self):
+        if self.cameras not in CAMERA_PROTOCOLS:
+            raise ValueError(f"cameras must be one of {sorted(CAMERA_PROTOCOLS)}, got {self.cameras!r}")
+        if self.episodes < 1 or self.execute_steps < 1:
+            raise ValueError("episodes and execute_steps must be >= 1")
+
+
+def episode_keys(seed: int, task_index: int, episodes: int) -> jax.Array:
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), task_index), i))(
+        jnp.arange(episodes)
+    )
+
+
+def _where(mask: jax.Array, new, old):
+    """Per-env select over a batched pytree (mask [B])."""
+    return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
+@dataclasses.dataclass
+class _Batch:
+    state: EnvState
+    succeeded: jax.Array  # [B] bool
+    steps: jax.Array  # [B] int32 control steps taken until done
+    horizon: jax.Array  # [B] int32
+
+
+def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]) -> tuple[_Batch, list[dict]]:
+    keys, task_ids, meta = [], [], []
+    for name in family_tasks:
+        index = env.tasks.index(name)
+        keys.append(episode_keys(config.seed, TASK_ORDER.index(name), config.episodes))
+        task_ids += [index] * config.episodes
+        meta += [{"task": name, "seed": [config.seed, TASK_ORDER.index(name), i]} for i in range(config.episodes)]
+    keys = jnp.concatenate(keys)
+    state = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(task_ids, jnp.int32))
+    if config.cameras == "unseen":
+        unseen = jnp.stack([jnp.asarray(rig.unseen_pose(name)) for name in rig.THIRD_PERSON])
+        state = state.replace(camera_poses=jnp.broadcast_to(unseen, state.camera_poses.shape))
+    horizon = env.horizons[state.task]
+    if config.max_steps is not None:
+        horizon = jnp.minimum(horizon, config.max_steps)
+    n = len(task_ids)
+    return _Batch(state, jnp.zeros(n, bool), jnp.zeros(n, jnp.int32), horizon), meta
+
+
+TASK_ORDER = tuple(sorted(TASKS))
+
+
+_KINDS = ("expert", "random", "zero", "model")
+
+
+def _stepper(env: KitchenEnv, execute_steps: int):
+    """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> advanced batch. The policy
+    kind is traced (an index into _KINDS), so one compiled program serves every policy."""
+
+    def one(carry, xs, kind):
+        state, ex, succeeded, steps, horizon = carry
+        chunk_action, key = xs
+        n = state.task.shape[0]
+        expert, ex_next = jax.vmap(lambda s, e: expert_action(env, s, e))(state, ex)
+        action = jax.lax.switch(kind, [
+            lambda: expert,
+            lambda: jax.random.uniform(key, (n, 7), minval=-1.0, maxval=1.0),
+            lambda: jnp.zeros((n, 7)).at[:, 6].set(-1.0),
+            lambda: chunk_action,
+        ])  # fmt: skip
+        live = ~succeeded & (steps < horizon)
+        state = _where(live, jax.vmap(env.step)(state, action), state)
+        ex = _where(live, ex_next, ex)
+        now = jax.vmap(env.success)(state)
+        steps = steps + live.astype(jnp.int32)
+        return (state, ex, succeeded | (live & now), steps, horizon), None
+
+    @jax.jit
+    def advance(state, ex, succeeded, steps, horizon, chunk, key, kind):
+        xs = (jnp.swapaxes(chunk, 0, 1), jax.random.split(key, execute_steps))  # chunk as [E, B, 7]
+        carry = (state, ex, succeeded, steps, horizon)
+        (state, ex, succeeded, steps, _), _ = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
+        return state, ex, succeeded, steps
+
+    return advance
+
+
+def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
+    """Env observation (batched, on host) of env i -> the policy server's observation dict."""
+    cameras = {
+        c: {
+            "rgb": np.asarray(obs["images"][c][i]),
+            "depth": np.asarray(obs["depth"][c][i], np.float32),
+            "intrinsics": np.asarray(obs["intrinsics"][c][i]),
+            "cam_to_base": np.asarray(obs["cam_to_base"][c][i]),
+        }
+        for c in env.cameras
+    }
+    ee_pos = np.asarray(obs["ee_pos"][i], np.float32)
+    rot = np.asarray(geo.quat_to_mat(jnp.asarray(obs["ee_quat"][i])))
+    axis_angle = np.asarray(geo.mat_to_axis_angle(jnp.asarray(rot)))
+    state = np.concatenate([ee_pos, axis_angle, np.asarray(obs["gripper"][i]), [0.0]]).astype(np.float32)
+    return {"cameras": cameras, "state": state, "ee_pos": ee_pos}
+
+
+def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: bool = True,
+             prompt_fn: Callable[[str], dict] | None = None) -> list[dict]:  # fmt: skip
+    """Runs config.episodes episodes of every task; returns one record per episode. `policy` is a builtin name
+    or an object with `infer(obs) -> {"actions": [H, 7]}` (e.g. `serving.Policy`); `prompt_fn(instruction)`
+    gives the prompt keys of its observation (default: a `prompt` string)."""
+    families: dict[str, list[str]] = {}
+    for name in config.tasks:
+        families.setdefault(TASKS[name].family, []).append(name)
+    records: list[dict] = []
+    for family_tasks in families.values():
+        env = make_env(family_tasks, camera_jitter=CAMERA_PROTOCOLS[config.cameras], image_size=config.image_size,
+                       style=config.style, instances=config.instances)  # fmt: skip
+        records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn)
+    return records
+
+
+def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
+    batch, meta = _reset_batch(env, config, family_tasks)
+    kind = policy if isinstance(policy, str) else "model"
+    if isinstance(policy, str) and policy not in BUILTIN_POLICIES:
+        raise ValueError(f"policy must be one of {BUILTIN_POLICIES} or a Policy object, got {policy!r}")
+    advance = _stepper(env, config.execute_steps)
+    kind_index = jnp.int32(_KINDS.index(kind))
+    observe = jax.jit(jax.vmap(env.observe))
+    n = batch.state.task.shape[0]
+    ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(n))
+    state, succeeded, steps, horizon = batch.state, batch.succeeded, batch.steps, batch.horizon
+    chunks = math.ceil(int(jnp.max(horizon)) / config.execute_steps)
+    key = jax.random.key(config.seed)
+    prompts = [
+        env.instruction(int(t), int(v)) for t, v in zip(np.asarray(state.task), np.asarray(state.variant), strict=True)
+    ]
+    bar = tqdm.tqdm(range(chunks), disable=not progress, desc=f"eval {config.cameras}", dynamic_ncols=True)
+    for c in bar:
+        live = np.asarray(~succeeded & (steps < horizon))
+        if not live.any():
+            break
+        chunk = jnp.zeros((n, config.execute_steps, 7))
+        if kind == "model":
+            obs = jax.device_get(observe(state))
+            actions = np.zeros((n, config.execute_steps, 7), np.float32)
+            for i in np.flatnonzero(live):
+                request = model_observation(env, obs, i)
+                request.update(prompt_fn(prompts[i]) if prompt_fn else {"prompt": prompts[i]})
+                out = np.asarray(policy.infer(request)["actions"])[: config.execute_steps, :7]
+                actions[i, : len(out)] = out
+            chunk = jnp.asarray(actions)
+        state, ex, succeeded, steps = advance(
+            state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index
+        )
+        bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))
+    camera_poses = np.asarray(state.camera_poses)
+    for i, m in enumerate(meta):
+        m.update(
+            success=bool(succeeded[i]), steps=int(steps[i]), instruction=prompts[i], cameras=config.cameras,
+            camera_poses={name: camera_poses[i, j].round(5).tolist() for j, name in enumerate(rig.THIRD_PERSON)},
+        )  # fmt: skip
+    return meta

@@ -1,0 +1,351 @@
+"""Scripted experts: privileged-state waypoint followers producing the env's 7-D actions at 20 Hz, batched.
+
+Each expert is a list of waypoints computed from the current simulator state (handle, button, knob and
+object positions, in the world frame): a fingertip position, a gripper command and a hand yaw. The expert
+moves the TCP towards the active waypoint (P-control, clipped to the action's +-0.05 m / +-0.5 rad per step;
+the base frame is the world's, translated) and advances when it is within the waypoint's tolerance or its
+step budget runs out; after the last waypoint it holds. The hand keeps the reset orientation (fingers down,
+closing along world y) turned by the waypoint's yaw.
+
+`EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, phase)`
+returns (action, next phase) for one env (vmap over a batch). Tasks without an expert are listed by
+`missing_experts()`.
+"""
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from pointmap_jax.geometry import mat_to_axis_angle
+from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim.tasks import TASKS
+
+OPEN, CLOSE = -1.0, 1.0
+DOWN = jnp.asarray([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # TCP axes (columns): fingers down
+FORWARD = jnp.asarray([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # fingers towards +x (the fixtures)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class Waypoints:
+    pos: jax.Array  # [K, 3] world TCP targets
+    grip: jax.Array  # [K] -1 open / +1 close
+    yaw: jax.Array  # [K] hand yaw about world z relative to DOWN, rad
+    forward: jax.Array  # [K] 1: fingers pointing +x (FORWARD) instead of down
+    speed: jax.Array  # [K] fraction of the action's full step (slow pushes keep contacts from tunnelling)
+    tol: jax.Array  # [K] m
+    budget: jax.Array  # [K] control steps before moving on regardless
+
+
+def waypoints(*points: tuple, forward: bool = False) -> Waypoints:
+    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `forward` orients the hand towards +x."""
+    points = [p if len(p) == 6 else (*p, 1.0) for p in points]
+    pos, grip, yaw, tol, budget, speed = zip(*points, strict=True)
+    return Waypoints(
+        forward=jnp.full(len(pos), float(forward), jnp.float32),
+        speed=jnp.asarray(speed, jnp.float32),
+        pos=jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]),
+        grip=jnp.asarray(grip, jnp.float32),
+        yaw=jnp.stack([jnp.asarray(y, jnp.float32) for y in yaw]),
+        tol=jnp.asarray(tol, jnp.float32),
+        budget=jnp.asarray(budget, jnp.int32),
+    )
+
+
+EXPERTS: dict[str, Callable] = {}
+
+
+def register(name: str):
+    def deco(fn):
+        EXPERTS[name] = fn
+        return fn
+
+    return deco
+
+
+def missing_experts() -> list[str]:
+    return sorted(set(TASKS) - set(EXPERTS))
+
+
+def _site(h, data, name):
+    return data.site_xpos[h["sites"][name]]
+
+
+def _geom(h, data, name):
+    return data.geom_xpos[h["geom_ids"][name]]
+
+
+def _v(*xs):
+    return jnp.asarray(xs, jnp.float32)
+
+
+# -- drawers ---------------------------------------------------------------------------------------------------
+@register("CloseDrawer")
+def _close_drawer(h, data, variant):
+    handle = _site(h, data, "drawer_handle_site")
+    start = handle + _v(-0.06, 0.0, -0.04)
+    return waypoints(
+        (start + _v(0, 0, 0.15), CLOSE, 0.0, 0.02, 60),
+        (start, CLOSE, 0.0, 0.01, 40),
+        (start + _v(0.40, 0, 0), CLOSE, 0.0, 0.01, 80),
+        (start + _v(0.10, 0, 0.20), CLOSE, 0.0, 0.02, 40),
+    )
+
+
+@register("OpenDrawer")
+def _open_drawer(h, data, variant):
+    handle = _site(h, data, "drawer_handle_site")
+    yaw = math.pi / 2  # fingers close along world x: around the bar's 2 cm thickness
+    return waypoints(
+        (handle + _v(0, 0, 0.12), OPEN, yaw, 0.015, 60),
+        (handle + _v(0, 0, 0.005), OPEN, yaw, 0.008, 40),
+        (handle + _v(0, 0, 0.005), CLOSE, yaw, 0.0, 12),
+        (handle + _v(-0.40, 0, 0.005), CLOSE, yaw, 0.01, 100),
+        (handle + _v(-0.40, 0, 0.005), OPEN, yaw, 0.0, 8),
+        (handle + _v(-0.40, 0, 0.15), OPEN, yaw, 0.02, 30),
+    )
+
+
+# -- buttons ---------------------------------------------------------------------------------------------------
+def _press_front(button, depth=0.012):
+    """Press a button on a front (-x facing) panel with the closed fingertips pointing at it, then back off."""
+    before = button + _v(-0.08, 0, 0.0)
+    return waypoints(
+        (before + _v(-0.05, 0, -0.10), CLOSE, 0.0, 0.03, 60),
+        (before, CLOSE, 0.0, 0.01, 60),
+        (button + _v(depth, 0, 0), CLOSE, 0.0, 0.004, 30),
+        (before + _v(-0.15, 0, -0.05), CLOSE, 0.0, 0.02, 60),
+        forward=True,
+    )
+
+
+@register("TurnOnMicrowave")
+def _microwave_on(h, data, variant):
+    return _press_front(_geom(h, data, "microwave_start_button"))
+
+
+@register("TurnOffMicrowave")
+def _microwave_off(h, data, variant):
+    return _press_front(_geom(h, data, "microwave_stop_button"))
+
+
+@register("CoffeePressButton")
+def _coffee_press(h, data, variant):
+    button = _geom(h, data, "coffee_start_button")
+    return waypoints(
+        (button + _v(0, 0, 0.08), CLOSE, 0.0, 0.01, 80),
+        (button + _v(0, 0, -0.004), CLOSE, 0.0, 0.004, 30),
+        (button + _v(-0.05, 0, 0.25), CLOSE, 0.0, 0.02, 60),
+    )
+
+
+# -- sink ------------------------------------------------------------------------------------------------------
+@register("TurnOffSinkFaucet")
+def _faucet_off(h, data, variant):
+    tip = _site(h, data, "sink_lever_site")
+    return waypoints(
+        (tip + _v(0, 0, 0.08), CLOSE, 0.0, 0.01, 80),
+        (tip + _v(0.01, 0, -0.06), CLOSE, 0.0, 0.01, 60, 0.25),
+        (tip + _v(-0.05, 0, 0.15), CLOSE, 0.0, 0.02, 40),
+    )
+
+
+@register("TurnOnSinkFaucet")
+def _faucet_on(h, data, variant):
+    tip = _site(h, data, "sink_lever_site")
+    return waypoints(
+        (tip + _v(0, 0, 0.08), OPEN, 0.0, 0.01, 80),
+        (tip + _v(0, 0, 0.0), OPEN, 0.0, 0.006, 40),
+        (tip + _v(0, 0, 0.0), CLOSE, 0.0, 0.0, 12),
+        (tip + _v(0.02, 0, 0.08), CLOSE, 0.0, 0.01, 60, 0.25),
+        (tip + _v(0.02, 0, 0.08), OPEN, 0.0, 0.0, 8),
+        (tip + _v(-0.05, 0, 0.18), OPEN, 0.0, 0.02, 40),
+    )
+
+
+@register("TurnSinkSpout")
+def _spout(h, data, variant):
+    """Sweep the closed fingertips around the spout's pivot on the side opposite the requested direction, so
+    the arm is pushed 45 degrees that way (left = negative spout angle = towards +y)."""
+    pivot = jnp.asarray(h["site_pos"]["sink_spout_site"]) + _v(0.17, 0, 0)  # the site sits 0.17 m out on the arm
+    side = jnp.where(variant == 0, -1.0, 1.0)  # the sign of the target angle
+    radius, off = 0.13, 0.02  # off: the fingertip pair (+-0.012 m) pressed 5 mm into the arm (r 0.013 m)
+
+    def point(angle):
+        arm = jnp.stack([-jnp.cos(angle), -jnp.sin(angle), 0.0])
+        normal = side * jnp.stack([-jnp.sin(angle), jnp.cos(angle), 0.0])  # the side we push from
+        return pivot + radius * arm + off * normal
+
+    sweep = [(point(side * jnp.deg2rad(a)), CLOSE, 0.0, 0.008, 30, 0.3) for a in (-5.0, 10.0, 25.0, 40.0, 55.0, 65.0)]
+    return waypoints(
+        (point(side * jnp.deg2rad(-5.0)) + _v(0, 0, 0.10), CLOSE, 0.0, 0.01, 80),
+        *sweep,
+        (sweep[-1][0] + _v(-0.08, 0, 0.12), CLOSE, 0.0, 0.02, 40),
+    )
+
+
+# -- stove -----------------------------------------------------------------------------------------------------
+def _knob(h, data, variant):
+    sites = jnp.stack([_site(h, data, f"knob_{loc}_site") for loc in fx.KNOBS])
+    angles = jnp.stack([data.qpos[h["qpos"][f"knob_{loc}"]] for loc in fx.KNOBS])
+    return sites[variant], angles[variant]
+
+
+@register("TurnOnStove")
+def _stove_on(h, data, variant):
+    site, angle = _knob(h, data, variant)
+    return _turn_knob(site, angle, angle + 1.0)
+
+
+@register("TurnOffStove")
+def _stove_off(h, data, variant):
+    site, angle = _knob(h, data, variant)
+    wrapped = jnp.mod(angle + math.pi, 2 * math.pi) - math.pi  # the short way back to 0
+    return _turn_knob(site, wrapped, jnp.zeros(()))
+
+
+def _turn_knob(site, start_yaw, end_yaw):
+    """Pinch the knob's grip bar from above (the hand yawed to the bar) and turn the hand to end_yaw."""
+    grip = site + _v(0, 0, -0.012)
+    mid = (start_yaw + end_yaw) / 2
+    return waypoints(
+        (grip + _v(0, 0, 0.08), OPEN, start_yaw, 0.01, 80),
+        (grip, OPEN, start_yaw, 0.005, 40),
+        (grip, CLOSE, start_yaw, 0.0, 12),
+        (grip, CLOSE, mid, 0.005, 30, 0.3),
+        (grip, CLOSE, end_yaw, 0.005, 30, 0.3),
+        (grip, OPEN, end_yaw, 0.0, 8),
+        (grip + _v(0, 0, 0.15), OPEN, end_yaw, 0.02, 40),
+    )
+
+
+# -- doors -----------------------------------------------------------------------------------------------------
+def _door_point(hinge_xy, radius, sign, angle, outward):
+    """A point `radius` along a door from its hinge at opening `angle`, `outward` off its outer face (the face
+    towards the room when closed). sign: +1 right-hinged (opens with a positive angle), -1 left-hinged."""
+    along = jnp.stack([-jnp.sin(angle), sign * jnp.cos(angle)])
+    normal = jnp.stack([-jnp.cos(angle), -sign * jnp.sin(angle)])
+    return jnp.asarray(hinge_xy, jnp.float32) + radius * along + outward * normal
+
+
+def _push_closed(hinge_xy, door_width, sign, bottom_z):
+    """Close an open door from its outside: pass under the door's bottom edge to its outer side, rise, then sweep
+    around the hinge back to the closed plane, pushing the outer face."""
+    radius, push_z, under_z = 0.6 * door_width, bottom_z + 0.06, bottom_z - 0.09
+    deg = jnp.deg2rad
+    inner = _door_point(hinge_xy, radius, sign, deg(95.0), -0.10)
+    outer = _door_point(hinge_xy, radius, sign, deg(95.0), 0.06)
+    points = [
+        (jnp.concatenate([inner, _v(under_z)]), CLOSE, 0.0, 0.02, 60),
+        (jnp.concatenate([outer, _v(under_z)]), CLOSE, 0.0, 0.015, 40),
+        (jnp.concatenate([outer, _v(push_z)]), CLOSE, 0.0, 0.015, 30),
+    ]
+    for a in (80.0, 60.0, 40.0, 20.0, 5.0, -3.0):
+        xy = _door_point(hinge_xy, radius, sign, deg(a), 0.025)
+        points.append((jnp.concatenate([xy, _v(push_z)]), CLOSE, 0.0, 0.015, 40, 0.5))
+    points.append((points[-1][0] + _v(-0.20, 0, 0), CLOSE, 0.0, 0.02, 40))
+    return waypoints(*points)
+
+
+def _door_hinges(h):
+    """(hinge xy, width, sign, bottom z) of the single cabinet door, the microwave door, the double doors."""
+    layout, mw = h["layout"], fx.MICROWAVE
+    x = fx.UPPER_FRONT_X - fx.DOOR_T / 2
+    half = layout.double_cabinet_width / 2
+    return {
+        "single": ((x, layout.single_cabinet_y - layout.single_cabinet_width / 2), layout.single_cabinet_width, 1.0,
+                   fx.UPPER_BOTTOM_M),
+        "microwave": ((fx.WALL_X - mw["depth"] - fx.DOOR_T / 2, layout.cooktop_y + mw["width"] / 2),
+                      mw["width"] - mw["keypad"], -1.0, fx.UPPER_BOTTOM_M),
+        "double_r": ((x, layout.double_cabinet_y - half), half, 1.0, fx.UPPER_BOTTOM_M),
+        "double_l": ((x, layout.double_cabinet_y + half), half, -1.0, fx.UPPER_BOTTOM_M),
+    }  # fmt: skip
+
+
+@register("CloseSingleDoor")
+def _close_single(h, data, variant):
+    doors = _door_hinges(h)
+    cabinet, microwave = _push_closed(*doors["single"]), _push_closed(*doors["microwave"])
+    return jax.tree.map(lambda a, b: jnp.where(variant == 0, a, b), cabinet, microwave)
+
+
+@register("CloseDoubleDoor")
+def _close_double(h, data, variant):
+    doors = _door_hinges(h)
+    right, left = _push_closed(*doors["double_r"]), _push_closed(*doors["double_l"])
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), right, left)
+
+
+def expert_waypoints(env, state) -> Waypoints:
+    """The current waypoints of this env's task (tasks without an expert hold still)."""
+    h, d, v = _expert_handles(env), state.data, state.variant
+
+    def hold(h, data, variant):
+        ee = data.site_xpos[h["ee_site"]]
+        return waypoints((ee, OPEN, 0.0, 1.0, 1))
+
+    fns = [EXPERTS.get(t, hold) for t in env.tasks]
+    sizes = [jax.eval_shape(lambda f=f: f(h, d, v)).pos.shape[0] for f in fns]
+    width = max(sizes)
+
+    def padded(f):
+        def run(h, data, variant):
+            w = f(h, data, variant)
+            k = w.pos.shape[0]
+            pad = width - k
+            return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), w)
+
+        return run
+
+    branches = [lambda dv, f=f: padded(f)(h, dv[0], dv[1]) for f in fns]
+    return jax.lax.switch(state.task, branches, (d, v))
+
+
+def _expert_handles(env) -> dict:
+    """The env's handles plus geom ids by name (the experts address buttons by geom)."""
+    ids = {n: env.mj_model.geom(n).id for n in ("microwave_start_button", "microwave_stop_button",
+                                                "coffee_start_button")}  # fmt: skip
+    return {**env.handles, "geom_ids": ids}
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class ExpertState:
+    phase: jax.Array  # int32 active waypoint
+    timer: jax.Array  # int32 steps spent on it
+
+    @classmethod
+    def init(cls) -> "ExpertState":
+        return cls(phase=jnp.zeros((), jnp.int32), timer=jnp.zeros((), jnp.int32))
+
+
+def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertState]:
+    """One 7-D action towards the active waypoint; advances the phase on arrival or when its budget runs out.
+    Waypoints are recomputed from the state every step (e.g. a handle that moves with its door)."""
+    w = expert_waypoints(env, state)
+    k = jnp.minimum(expert.phase, w.pos.shape[0] - 1)
+    d = state.data
+    h = env.handles
+    ee = d.site_xpos[h["ee_site"]]
+    ee_rot = d.site_xmat[h["ee_site"]].reshape(3, 3)
+    error = w.pos[k] - ee
+    yaw = w.yaw[k]
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    base_rot = jnp.where(w.forward[k] > 0.5, FORWARD, DOWN)
+    target_rot = jnp.asarray([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ base_rot
+    rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
+    action = jnp.concatenate([
+        jnp.clip(error / env.controller.pos_scale, -w.speed[k], w.speed[k]),
+        jnp.clip(rot_error / env.controller.rot_scale, -w.speed[k], w.speed[k]),
+        w.grip[k][None],
+    ])  # fmt: skip
+    arrived = (jnp.linalg.norm(error) < w.tol[k]) & (jnp.linalg.norm(rot_error) < 0.1)
+    advance = arrived | (expert.timer >= w.budget[k])
+    nxt = ExpertState(
+        phase=jnp.where(advance, jnp.minimum(expert.phase + 1, w.pos.shape[0]), expert.phase),
+        timer=jnp.where(advance, 0, expert.timer + 1),
+    )
+    return action, nxt
