@@ -51,3 +51,21 @@ def openpi_fixtures() -> pathlib.Path:
             pytest.fail(message)  # CI always has ../shared: a missing fixture there is an error, not a skip
         pytest.skip(message)
     return OPENPI_FIXTURES
+
+
+@pytest.fixture(scope="session")
+def debug_checkpoint(tmp_path_factory) -> pathlib.Path:
+    """A 1-step `debug_pointmap` checkpoint (32 x 32 cameras), shared by the serving and evaluation tests."""
+    import dataclasses
+
+    import configs
+    from pointmap_jax.training.train_loop import train
+
+    base = configs.get_config("debug_pointmap")
+    config = dataclasses.replace(
+        base, exp_name="shared", num_train_steps=1, data=dataclasses.replace(base.data, image_size=32),
+        checkpoint=dataclasses.replace(base.checkpoint, base_dir=str(tmp_path_factory.mktemp("ckpt"))),
+        logging=dataclasses.replace(base.logging, save_camera_views=False),
+    )  # fmt: skip
+    train(config)
+    return config.run_dir / "1"

@@ -15,6 +15,7 @@ randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_p
 """
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 
@@ -79,7 +80,7 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]) -
         task_ids += [index] * config.episodes
         meta += [{"task": name, "seed": [config.seed, TASK_ORDER.index(name), i]} for i in range(config.episodes)]
     keys = jnp.concatenate(keys)
-    state = jax.jit(jax.vmap(env.reset))(keys, jnp.asarray(task_ids, jnp.int32))
+    state = _batched_reset(env)(keys, jnp.asarray(task_ids, jnp.int32))
     if config.cameras == "unseen":
         unseen = jnp.stack([jnp.asarray(rig.unseen_pose(name)) for name in rig.THIRD_PERSON])
         state = state.replace(camera_poses=jnp.broadcast_to(unseen, state.camera_poses.shape))
@@ -96,6 +97,7 @@ TASK_ORDER = tuple(sorted(TASKS))
 _KINDS = ("expert", "random", "zero", "model")
 
 
+@functools.lru_cache(maxsize=8)
 def _stepper(env: KitchenEnv, execute_steps: int):
     """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> advanced batch. The policy
     kind is traced (an index into _KINDS), so one compiled program serves every policy."""
@@ -128,6 +130,16 @@ def _stepper(env: KitchenEnv, execute_steps: int):
     return advance
 
 
+@functools.lru_cache(maxsize=8)
+def _batched_observe(env: KitchenEnv):
+    return jax.jit(jax.vmap(env.observe))
+
+
+@functools.lru_cache(maxsize=8)
+def _batched_reset(env: KitchenEnv):
+    return jax.jit(jax.vmap(env.reset))
+
+
 def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
     """Env observation (batched, on host) of env i -> the policy server's observation dict."""
     cameras = {
@@ -156,10 +168,17 @@ def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: b
         families.setdefault(TASKS[name].family, []).append(name)
     records: list[dict] = []
     for family_tasks in families.values():
-        env = make_env(family_tasks, camera_jitter=CAMERA_PROTOCOLS[config.cameras], image_size=config.image_size,
-                       style=config.style, instances=config.instances)  # fmt: skip
+        env = _env(tuple(family_tasks), CAMERA_PROTOCOLS[config.cameras], config.image_size, config.style,
+                   config.instances)  # fmt: skip
         records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn)
     return records
+
+
+@functools.lru_cache(maxsize=8)
+def _env(tasks: tuple[str, ...], jitter: str, image_size: int, style: str, instances: str) -> KitchenEnv:
+    """One env (and so one set of compiled programs) per configuration and process: evaluating several camera
+    protocols or policies in a row compiles once."""
+    return make_env(tasks, camera_jitter=jitter, image_size=image_size, style=style, instances=instances)
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
@@ -169,7 +188,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
         raise ValueError(f"policy must be one of {BUILTIN_POLICIES} or a Policy object, got {policy!r}")
     advance = _stepper(env, config.execute_steps)
     kind_index = jnp.int32(_KINDS.index(kind))
-    observe = jax.jit(jax.vmap(env.observe))
+    observe = _batched_observe(env)
     n = batch.state.task.shape[0]
     ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(n))
     state, succeeded, steps, horizon = batch.state, batch.succeeded, batch.steps, batch.horizon

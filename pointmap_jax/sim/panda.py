@@ -9,8 +9,8 @@ Stiff, near-critically damped joint position servos (kp 30000 N m/rad, kv 550 N 
 compensation drive the 7 joints, so a 20 Hz EE-delta controller settles within its 50 ms step (Menagerie's
 softer gains lag ~4 mm behind a 2 cm step); a position actuator drives the coupled finger pair.
 
-`panda="menagerie"` instead loads Menagerie's `mjx_panda.xml` through the `mujoco_menagerie` package
-(point `MENAGERIE_ROOT` at a local copy); this project never ships those files.
+Menagerie's `mjx_panda.xml` (mesh visuals) is not wired into the kitchen yet: the ray caster renders
+primitives only.
 """
 
 import math

@@ -2,14 +2,11 @@
 expert succeeds, the zero-action policy fails), and a tiny trained checkpoint from `train.py debug_pointmap`
 evaluated through the serving transforms."""
 
-import dataclasses
 import json
 
 import pytest
 
-import configs
 from pointmap_jax.eval import cli
-from pointmap_jax.training.train_loop import train
 
 TASKS = "CloseDrawer,TurnOnMicrowave"
 COMMON = ["--tasks", TASKS, "--episodes", "2", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
@@ -35,15 +32,8 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
     assert summary["average"] == 0.0 and all(ep["steps"] == 50 for ep in results["episodes"])
 
 
-def test_trained_checkpoint_is_evaluated(tmp_path):
-    base = configs.get_config("debug_pointmap")
-    config = dataclasses.replace(
-        base, exp_name="eval", num_train_steps=1, data=dataclasses.replace(base.data, image_size=32),
-        checkpoint=dataclasses.replace(base.checkpoint, base_dir=str(tmp_path / "ckpt")),
-        logging=dataclasses.replace(base.logging, save_camera_views=False),
-    )  # fmt: skip
-    train(config)
-    summary, results, _ = _run(tmp_path, "debug_pointmap", "--checkpoint", str(config.run_dir / "1"))
+def test_trained_checkpoint_is_evaluated(tmp_path, debug_checkpoint):
+    summary, results, _ = _run(tmp_path, "debug_pointmap", "--checkpoint", str(debug_checkpoint))
     assert summary["num_tasks"] == 2 and len(results["episodes"]) == 4
     assert all(0 < ep["steps"] <= 50 for ep in results["episodes"])
 

@@ -1,7 +1,6 @@
 """The websocket server against the real `openpi-client`, malformed input, and concurrency."""
 
 import asyncio
-import dataclasses
 import threading
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
@@ -12,27 +11,13 @@ import websockets.sync.client
 from openpi_client import msgpack_numpy
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
-import configs
 from pointmap_jax.serving.policy import ObservationError, Policy
 from pointmap_jax.serving.serve import PolicyServer, packb, unpackb
-from pointmap_jax.training.train_loop import train
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    base = configs.get_config("debug_pointmap")
-    config = dataclasses.replace(
-        base, exp_name="srv", num_train_steps=1, data=dataclasses.replace(base.data, image_size=32),
-        checkpoint=dataclasses.replace(base.checkpoint, base_dir=str(tmp_path_factory.mktemp("ckpt"))),
-        logging=dataclasses.replace(base.logging, save_camera_views=False),
-    )  # fmt: skip
-    train(config)
-    return config.run_dir / "1"
-
-
-@pytest.fixture(scope="module")
-def policy(checkpoint):
-    return Policy.from_checkpoint(checkpoint)
+def policy(debug_checkpoint):
+    return Policy.from_checkpoint(debug_checkpoint)
 
 
 @pytest.fixture(scope="module")
