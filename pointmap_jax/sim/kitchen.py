@@ -10,6 +10,12 @@ drawer width / 2 + 0.30 m, the drawer on the robot's right) and 0.30 m out. The 
 per-episode model field `body_pos[robot_mount]` (an `mjx.Model` field batched through the env state), so one
 compiled model serves every task and placement.
 
+Contact budget (MJX tests every listed pair on every substep; there is no broadphase): the fixtures kitchen
+lists 38 pairs (2 fingertips x 19 interactive parts: drawer front and handle, 4 door panels and their handles
+(3 cabinet doors, the microwave's), 3 buttons, 4 knob grips, lever, spout); the objects kitchen adds the
+free objects for 136 (target proxies x every support and receptacle, shells x the supports their tasks use,
+fingertips x object geoms). Robot links and fixture bodies never collide with each other.
+
 Palettes stand in for RoboCasa's styles: each gives every surface class (counter, cabinet, wall, floor, ...)
 a colour; the last two are held out (`UNSEEN_PALETTES`) for unseen-style evaluation.
 """
