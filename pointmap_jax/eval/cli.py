@@ -37,7 +37,7 @@ def _policy(args):
 
     policy = Policy.from_checkpoint(args.checkpoint, tokenizer=args.tokenizer)
     prompt_fn = None
-    if policy.tokenizer is None:  # checkpoints trained on pre-tokenized prompts get the training default: ids
+    if policy.tokenizer is None:  # no tokenizer (e.g. synthetic-data checkpoints): stable ids from the words
         import numpy as np
 
         length = policy.config.max_token_len

@@ -26,7 +26,7 @@ import tqdm
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
-from pointmap_jax.sim.env import EnvState, KitchenEnv, make_env
+from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action
 from pointmap_jax.sim.tasks import TASKS
 
@@ -64,15 +64,8 @@ def _where(mask: jax.Array, new, old):
     return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
 
 
-@dataclasses.dataclass
-class _Batch:
-    state: EnvState
-    succeeded: jax.Array  # [B] bool
-    steps: jax.Array  # [B] int32 control steps taken until done
-    horizon: jax.Array  # [B] int32
-
-
-def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]) -> tuple[_Batch, list[dict]]:
+def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
+    """-> (states, horizon [B] int32, per-episode records) for config.episodes episodes of every task."""
     keys, task_ids, meta = [], [], []
     for name in family_tasks:
         index = env.tasks.index(name)
@@ -87,8 +80,7 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]) -
     horizon = env.horizons[state.task]
     if config.max_steps is not None:
         horizon = jnp.minimum(horizon, config.max_steps)
-    n = len(task_ids)
-    return _Batch(state, jnp.zeros(n, bool), jnp.zeros(n, jnp.int32), horizon), meta
+    return state, horizon, meta
 
 
 TASK_ORDER = tuple(sorted(TASKS))
@@ -163,6 +155,8 @@ def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: b
     """Runs config.episodes episodes of every task; returns one record per episode. `policy` is a builtin name
     or an object with `infer(obs) -> {"actions": [H, 7]}` (e.g. `serving.Policy`); `prompt_fn(instruction)`
     gives the prompt keys of its observation (default: a `prompt` string)."""
+    if isinstance(policy, str) and policy not in BUILTIN_POLICIES:
+        raise ValueError(f"policy must be one of {BUILTIN_POLICIES} or a Policy object, got {policy!r}")
     families: dict[str, list[str]] = {}
     for name in config.tasks:
         families.setdefault(TASKS[name].family, []).append(name)
@@ -182,16 +176,14 @@ def _env(tasks: tuple[str, ...], jitter: str, image_size: int, style: str, insta
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
-    batch, meta = _reset_batch(env, config, family_tasks)
+    state, horizon, meta = _reset_batch(env, config, family_tasks)
     kind = policy if isinstance(policy, str) else "model"
-    if isinstance(policy, str) and policy not in BUILTIN_POLICIES:
-        raise ValueError(f"policy must be one of {BUILTIN_POLICIES} or a Policy object, got {policy!r}")
     advance = _stepper(env, config.execute_steps)
     kind_index = jnp.int32(_KINDS.index(kind))
     observe = _batched_observe(env)
-    n = batch.state.task.shape[0]
+    n = state.task.shape[0]
     ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(n))
-    state, succeeded, steps, horizon = batch.state, batch.succeeded, batch.steps, batch.horizon
+    succeeded, steps = jnp.zeros(n, bool), jnp.zeros(n, jnp.int32)
     chunks = math.ceil(int(jnp.max(horizon)) / config.execute_steps)
     key = jax.random.key(config.seed)
     prompts = [

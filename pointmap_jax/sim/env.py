@@ -36,6 +36,7 @@ from pointmap_jax.sim.kitchen import (
 )
 from pointmap_jax.sim.renderer import RenderScene, render
 from pointmap_jax.sim.tasks import TASKS, update_flags
+from pointmap_jax.sim.tasks.placement import target_geom
 
 # RoboCasa's PandaOmron arm reset (rad), with robosuite's N(0, 0.02) init noise per joint.
 INIT_QPOS = (-0.0161, -1.0345, -0.0240, -2.2755, 0.0393, 1.5164, 0.6962)
@@ -128,7 +129,7 @@ class KitchenEnv:
         body_pos = self.mjx_model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
         model = self.mjx_model.replace(body_pos=body_pos)
         if self.has_objects:
-            geom = jnp.asarray(self.handles["proxy_geoms"])[jnp.asarray(self.handles["category_proxy"])[state.variant]]
+            geom = target_geom(self.handles, state.variant)
             size = jnp.asarray(self.handles["category_sizes"])[state.variant]
             model = model.replace(geom_size=model.geom_size.at[geom].set(size))
         return model
@@ -137,7 +138,7 @@ class KitchenEnv:
         """[ngeom, 4] colours of this episode: its palette, and the target object's category colour."""
         rgba = jnp.asarray(self.palettes)[state.palette]
         if self.has_objects:
-            geom = jnp.asarray(self.handles["proxy_geoms"])[jnp.asarray(self.handles["category_proxy"])[state.variant]]
+            geom = target_geom(self.handles, state.variant)
             rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles["category_rgb"])[state.variant])
         return rgba
 

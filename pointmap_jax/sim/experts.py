@@ -5,10 +5,11 @@ object positions, in the world frame): a fingertip position, a gripper command a
 moves the TCP towards the active waypoint (P-control, clipped to the action's +-0.05 m / +-0.5 rad per step;
 the base frame is the world's, translated) and advances when it is within the waypoint's tolerance or its
 step budget runs out; after the last waypoint it holds. The hand keeps the reset orientation (fingers down,
-closing along world y) turned by the waypoint's yaw.
+closing along world y) or, for waypoints built with `forward=True`, points its fingers at the fixtures (+x);
+either is turned by the waypoint's yaw.
 
-`EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, phase)`
-returns (action, next phase) for one env (vmap over a batch). Tasks without an expert are listed by
+`EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, expert)`
+returns (action, next ExpertState) for one env (vmap over a batch). Tasks without an expert are listed by
 `missing_experts()`.
 """
 
@@ -75,7 +76,7 @@ def _site(h, data, name):
 
 
 def _geom(h, data, name):
-    return data.geom_xpos[h["geom_ids"][name]]
+    return data.geom_xpos[h["geoms"][name]]
 
 
 def _v(*xs):
@@ -281,7 +282,7 @@ def _close_double(h, data, variant):
 
 def expert_waypoints(env, state) -> Waypoints:
     """The current waypoints of this env's task (tasks without an expert hold still)."""
-    h, d, v = _expert_handles(env), state.data, state.variant
+    h, d, v = env.handles, state.data, state.variant
 
     def hold(h, data, variant):
         ee = data.site_xpos[h["ee_site"]]
@@ -302,13 +303,6 @@ def expert_waypoints(env, state) -> Waypoints:
 
     branches = [lambda dv, f=f: padded(f)(h, dv[0], dv[1]) for f in fns]
     return jax.lax.switch(state.task, branches, (d, v))
-
-
-def _expert_handles(env) -> dict:
-    """The env's handles plus geom ids by name (the experts address buttons by geom)."""
-    ids = {n: env.mj_model.geom(n).id for n in ("microwave_start_button", "microwave_stop_button",
-                                                "coffee_start_button")}  # fmt: skip
-    return {**env.handles, "geom_ids": ids}
 
 
 @jax.tree_util.register_dataclass

@@ -13,8 +13,7 @@ import pytest
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
-from pointmap_jax.sim import objects
-from pointmap_jax.sim.env import make_env
+from pointmap_jax.sim import make_env, objects
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
