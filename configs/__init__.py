@@ -14,6 +14,7 @@ from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import decode_variant
 from pointmap_jax.training.config import (
     CheckpointConfig,
+    CollectRecipe,
     DataConfig,
     LoggingConfig,
     ShardingConfig,
@@ -64,8 +65,15 @@ SMALL_MODEL = Pi0Config(
 )  # fmt: skip
 PI05 = Pi0Config(pi05=True, action_horizon=50)
 KITCHEN_H50 = DataConfig(
-    kind="rlds", path="data/kitchen_h50", image_size=128, norm_stats="data/kitchen_h50/norm_stats.json"
-)
+    kind="rlds", path="data/kitchen_h50", image_size=128, norm_stats="data/kitchen_h50/norm_stats.json",
+    augment=True,
+)  # fmt: skip
+# 2 expert demos each of two kitchen tasks at 64 px (104 steps, 2.2 MB; committed, and re-collected by the
+# recipe when missing: ~1 min on 2 CPU cores).
+KITCHEN_DEBUG = DataConfig(
+    kind="rlds", path="data/kitchen_debug", image_size=64,
+    collect=CollectRecipe(("CloseDrawer", "TurnOnStove"), episodes_per_task=2, camera_jitter="low", image_size=64),
+)  # fmt: skip
 POINTMAP_EE = GeometryConfig("pointmap", frame="ee", fusion="add", init="rgb")
 
 
@@ -96,7 +104,7 @@ def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
 # -- registry -----------------------------------------------------------------------------------------------
 @register
 def debug() -> TrainConfig:
-    """Tiny pi0.5 on the synthetic calibrated RGB-D generator; the README's main job.
+    """Tiny pi0.5 on the small kitchen demo set (data/kitchen_debug); the README's main job.
 
     Command: `python train.py debug --exp-name smoke` (then `--resume`). Hardware: 2-core CPU.
     Expected: ~1 min of compile + steps; loss falls from ~2 to below ~1.5; writes checkpoints at steps 5 and 10.
@@ -104,7 +112,7 @@ def debug() -> TrainConfig:
     return TrainConfig(
         name="debug",
         model=TINY_MODEL,
-        data=DataConfig(kind="synthetic", image_size=64, num_examples=64),
+        data=KITCHEN_DEBUG,
         schedule=ScheduleConfig(peak_lr=3e-3, warmup_steps=2, decay_steps=10, decay_lr=3e-4),
         checkpoint=CheckpointConfig(save_interval=5, keep_period=None, max_to_keep=2),
         logging=LoggingConfig(log_interval=1),
@@ -115,12 +123,16 @@ def debug() -> TrainConfig:
 
 @register
 def debug_pointmap() -> TrainConfig:
-    """`debug` with the EE-frame pointmap tower (init from the RGB tower, element-wise add).
+    """`debug` with the EE-frame pointmap tower (init from the RGB tower, element-wise add) and on-device
+    augmentation (crop / roll / colour, geometry-consistent).
 
     Command: `python train.py debug_pointmap --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1.5 min.
     """
     base = debug()
-    return dataclasses.replace(base, name="debug_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE))
+    return dataclasses.replace(
+        base, name="debug_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
+        data=dataclasses.replace(base.data, augment=True),
+    )  # fmt: skip
 
 
 @register

@@ -106,3 +106,21 @@ class Loader:
     def batch(self, step: int) -> dict[str, np.ndarray]:
         indices = self.sampler.indices(step)[self.local_slice]
         return to_model_batch([self.dataset[int(i)] for i in indices], **self.transform)
+
+    def iterate(self, start_step: int, end_step: int, *, num_threads: int = 8, prefetch: int = 2):
+        """Batches start_step .. end_step - 1 in order, read by grain with `num_threads` threads and `prefetch`
+        batches ahead. Step s's batch is exactly `batch(s)` (a pure function of (seed, s)), so a resumed run
+        that starts here sees what an uninterrupted one saw."""
+        import grain
+
+        local = self.local_slice.stop - self.local_slice.start
+        offset = start_step * local
+
+        def sample(position: int) -> dict:
+            step, j = divmod(offset + position, local)
+            return self.dataset[int(self.sampler.indices(step)[self.local_slice][j])]
+
+        samples = grain.MapDataset.range((end_step - start_step) * local).map(sample)
+        batches = samples.batch(local, batch_fn=lambda xs: to_model_batch(xs, **self.transform))
+        options = grain.ReadOptions(num_threads=num_threads, prefetch_buffer_size=prefetch * local)
+        return iter(batches.to_iter_dataset(options))

@@ -82,6 +82,8 @@ def check_stats(stats: dict[str, NormStats], *, min_range: float = 1e-3) -> list
     problems = []
     for key, s in stats.items():
         for d in range(len(s.mean)):
+            if s.mean[d] == 0 and s.std[d] == 0:
+                continue  # an all-zero padding dimension normalises to a constant: harmless
             if s.std[d] < min_range:
                 problems.append(f"{key}[{d}]: near-constant (std {s.std[d]:.2e})")
             if s.q01 is not None and s.q99[d] - s.q01[d] < min_range:

@@ -37,16 +37,14 @@ def _policy(args):
 
     policy = Policy.from_checkpoint(args.checkpoint, tokenizer=args.tokenizer)
     prompt_fn = None
-    if policy.tokenizer is None:  # no tokenizer (e.g. synthetic-data checkpoints): stable ids from the words
-        import numpy as np
+    if policy.tokenizer is None:  # checkpoints trained without PaliGemma's tokenizer (debug runs) use word ids
+        from pointmap_jax.models.tokenizer import WordHashTokenizer
 
-        length = policy.config.max_token_len
+        words = WordHashTokenizer(policy.config.max_token_len)
 
         def prompt_fn(text: str) -> dict:
-            ids = np.zeros(length, np.int32)
-            words = [2 + (sum(map(ord, w)) % 61) for w in text.split()][: length - 1]
-            ids[0], ids[1 : 1 + len(words)] = 2, words
-            return {"tokenized_prompt": ids, "tokenized_prompt_mask": ids != 0}
+            ids, mask = words.tokenize(text)
+            return {"tokenized_prompt": ids, "tokenized_prompt_mask": mask}
 
     return policy, prompt_fn
 

@@ -66,3 +66,25 @@ class PaligemmaTokenizer:
 
     def decode(self, tokens: np.ndarray) -> str:
         return self._sp.decode([int(t) for t in tokens])
+
+
+class WordHashTokenizer:
+    """A stand-in for PaliGemma's tokenizer when its model file is not available (tiny debug policies trained on
+    the kitchen demos, their evaluation): BOS (2) then one id per whitespace-separated word, a stable function of
+    the word's characters in [3, vocab). Not a language tokenizer; checkpoints trained with it must be served
+    with it."""
+
+    def __init__(self, max_len: int, vocab_size: int = 64) -> None:
+        if vocab_size < 4:
+            raise ValueError(f"vocab_size must be >= 4, got {vocab_size}")
+        self.max_len, self.vocab = max_len, vocab_size
+
+    def tokenize(self, prompt: str, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """-> (token ids [max_len] int32, mask [max_len] bool); `state` is accepted for interface parity and unused."""
+        del state
+        words = prompt.strip().lower().replace("_", " ").split()
+        ids = [2] + [3 + sum(ord(c) * 31**k for k, c in enumerate(w)) % (self.vocab - 3) for w in words]
+        ids = ids[: self.max_len]
+        tokens = np.zeros(self.max_len, np.int32)
+        tokens[: len(ids)] = ids
+        return tokens, np.arange(self.max_len) < len(ids)

@@ -35,7 +35,7 @@ from pointmap_jax.sim.kitchen import (
     palette_rgba,
 )
 from pointmap_jax.sim.renderer import RenderScene, render
-from pointmap_jax.sim.tasks import TASKS, update_flags
+from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks.placement import target_geom
 
 # RoboCasa's PandaOmron arm reset (rad), with robosuite's N(0, 0.02) init noise per joint.
@@ -196,7 +196,34 @@ class KitchenEnv:
         rot = jnp.concatenate([third[:, :3, :3], d.cam_xmat[wrist].reshape(1, 3, 3)], axis=0)
         return pos, rot, geo.pose_inverse(base)
 
+    def pose_from_qpos(self, state: EnvState) -> EnvState:
+        """state with body, geom, site and camera poses recomputed from `state.data.qpos`. After `step` the
+        poses in `data` lag qpos by one physics substep (MuJoCo integrates after computing them); observing from
+        qpos makes an observation a pure function of (qpos, episode parameters, camera poses), so a stored
+        state re-renders exactly."""
+        model = self.model(state)
+        data = mjx.camlight(model, mjx.com_pos(model, mjx.kinematics(model, state.data)))
+        return state.replace(data=data)
+
+    def state_from_record(self, task, variant, mount_pos, palette, camera_poses, qpos, qvel=None) -> EnvState:
+        """An (unbatched) state rebuilt from a stored step: the episode's scene parameters (task and variant
+        indices into this env, arm mount position [3], palette index, third-person camera poses [2, 4, 4]
+        mount_from_camera in MuJoCo axes) and the simulator state qpos [nq] (qvel [nv]). Feed it to `observe` to
+        re-render the step, with other camera poses to render a new viewpoint."""
+        state = EnvState(
+            data=None, task=jnp.asarray(task, jnp.int32), variant=jnp.asarray(variant, jnp.int32),
+            flags=jnp.zeros(len(FLAGS), bool), steps=jnp.zeros((), jnp.int32),
+            mount_pos=jnp.asarray(mount_pos, jnp.float32), palette=jnp.asarray(palette, jnp.int32),
+            camera_poses=jnp.asarray(camera_poses, jnp.float32), key=jax.random.key(0),
+        )  # fmt: skip
+        data = mjx.make_data(self.model(state)).replace(qpos=jnp.asarray(qpos, jnp.float32))
+        if qvel is not None:
+            data = data.replace(qvel=jnp.asarray(qvel, jnp.float32))
+        return state.replace(data=data)
+
     def observe(self, state: EnvState) -> dict:
+        """Observation of `state`, rendered from its qpos (see `pose_from_qpos`)."""
+        state = self.pose_from_qpos(state)
         d, size = state.data, self.image_size
         pos, rot, base_from_world = self.camera_world_poses(state)
         fovy = jnp.asarray([rig.FOVY_DEG[c] for c in self.cameras])

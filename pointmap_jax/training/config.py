@@ -16,11 +16,26 @@ KITCHEN_CAMERA_SLOTS = (
 
 
 @dataclasses.dataclass(frozen=True)
+class CollectRecipe:
+    """How to produce a missing kitchen dataset with the demo collector (`python -m pointmap_jax.sim.collect`)."""
+
+    tasks: tuple[str, ...]
+    episodes_per_task: int
+    camera_jitter: str = "low"
+    image_size: int = 128
+    rerender_views: int = 0  # extra copies of every demo re-rendered from freshly jittered third-person cameras
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
 class DataConfig:
     """Where training samples come from and how cameras map to the model's image slots.
 
-    kind="synthetic": a deterministic in-memory generator (calibrated RGB-D scenes with a learnable action
-    signal) for smoke runs and tests. kind="rlds": an RLDS/TFDS dataset directory at `path`.
+    kind="rlds": a demonstration dataset (TFDS array_record, `pointmap_jax.data.dataset`) at `path`; when it is
+    missing and `collect` is set, the kitchen demo collector produces it there first. kind="synthetic": a
+    deterministic in-memory generator of calibrated RGB-D scenes with a learnable action signal (benchmarks).
+    `tokenizer`: PaliGemma's SentencePiece model for the instructions (None: `WordHashTokenizer`, for debug
+    runs). `augment`: openpi-style RGB augmentation with geometry-consistent depth crops, on device.
     """
 
     kind: Literal["synthetic", "rlds"] = "synthetic"
@@ -31,6 +46,10 @@ class DataConfig:
     norm_stats: str | None = None
     action_frame: Literal["base", "camera"] = "base"
     action_frame_camera: str = "agentview_left"
+    collect: CollectRecipe | None = None
+    tokenizer: str | None = None
+    augment: bool = False
+    loader_threads: int = 8  # grain read threads (decoding PNG / zlib records)
     seed: int = 0
 
 

@@ -1,7 +1,6 @@
 """The training loop behind `python train.py <config>`: validate, build the mesh and sharded state, load
 weights, resume, then step / log / checkpoint until num_train_steps."""
 
-import concurrent.futures
 import json
 import logging
 import math
@@ -14,11 +13,15 @@ import tqdm
 from flax import nnx
 
 from pointmap_jax.data import normalize as norm
+from pointmap_jax.data.augment import augment_batch
+from pointmap_jax.data.dataset import DemoDataset
 from pointmap_jax.data.loader import Loader
+from pointmap_jax.data.stats import dataset_stats
 from pointmap_jax.data.synthetic import SyntheticKitchen
 from pointmap_jax.models import flops
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
+from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
 from pointmap_jax.training import sharding
 from pointmap_jax.training.checkpoints import Checkpointer, build_assets, prepare_run_dir
 from pointmap_jax.training.config import TrainConfig
@@ -50,16 +53,21 @@ def validate(config: TrainConfig) -> None:
     _ = config.run_dir  # requires exp_name
     data = config.data
     if data.kind == "rlds":
-        if not data.path or not pathlib.Path(data.path).exists():
+        if not data.path:
+            raise ValueError("data.kind='rlds' needs --data.path (a dataset written by the kitchen demo collector).")
+        if not pathlib.Path(data.path).exists() and data.collect is None:
             raise FileNotFoundError(
-                f"Dataset not found at {data.path!r}. Produce it with the kitchen demo collector or point "
-                "--data.path at an RLDS/TFDS dataset directory."
+                f"Dataset not found at {data.path!r}. Produce it with `python -m pointmap_jax.sim.collect --tasks all "
+                f"--episodes-per-task 50 --camera-jitter low --out {data.path}` (the paper's H50 set), or import real "
+                "data with `python -m pointmap_jax.data.import_rgbd`."
             )
-        raise NotImplementedError(
-            "Reading RLDS datasets lands with the dataset module; train on data.kind='synthetic' meanwhile."
-        )
+        if data.tokenizer is not None and not pathlib.Path(data.tokenizer).is_file():
+            raise FileNotFoundError(f"Tokenizer {data.tokenizer} not found (PaliGemma's paligemma_tokenizer.model).")
     if data.norm_stats is not None and not pathlib.Path(data.norm_stats).is_file():
-        raise FileNotFoundError(f"Normalisation stats {data.norm_stats} not found; compute them for the dataset first.")
+        raise FileNotFoundError(
+            f"Normalisation stats {data.norm_stats} not found; compute them with "
+            f"`python -m pointmap_jax.data.stats --config {config.name}`."
+        )
     if config.weights.kind != "none" and (not config.weights.path or not pathlib.Path(config.weights.path).exists()):
         raise FileNotFoundError(
             f"Initial weights {config.weights.path!r} ({config.weights.kind}) not found; download or copy them "
@@ -69,19 +77,32 @@ def validate(config: TrainConfig) -> None:
 
 def make_dataset(config: TrainConfig):
     """The dataset and its normalisation stats (computed from the data when no stats file is configured)."""
-    model = config.model
-    dataset = SyntheticKitchen(
-        config.data.num_examples, image_size=config.data.image_size, horizon=model.action_horizon,
-        prompt_len=model.max_token_len, seed=config.data.seed,
-    )  # fmt: skip
-    if config.data.norm_stats is not None:
-        stats = norm.load_norm_stats(config.data.norm_stats)
+    model, data = config.model, config.data
+    if data.kind == "rlds":
+        if not pathlib.Path(data.path).exists():
+            from pointmap_jax.sim.collect import collect
+
+            recipe = data.collect
+            log.info("dataset %s missing: collecting %s", data.path, recipe)
+            collect(list(recipe.tasks), recipe.episodes_per_task, recipe.camera_jitter, data.path,
+                    image_size=recipe.image_size, seed=recipe.seed, rerender_views=recipe.rerender_views)  # fmt: skip
+        if data.tokenizer is not None:
+            tokenizer = PaligemmaTokenizer(data.tokenizer, model.max_token_len)
+        else:
+            tokenizer = WordHashTokenizer(model.max_token_len)
+        dataset = DemoDataset(data.path, horizon=model.action_horizon, tokenizer=tokenizer)
+        state, actions = dataset.index["state"], dataset.index["action"]
     else:
+        dataset = SyntheticKitchen(
+            data.num_examples, image_size=data.image_size, horizon=model.action_horizon,
+            prompt_len=model.max_token_len, seed=data.seed,
+        )  # fmt: skip
         samples = [dataset[i] for i in range(len(dataset))]
-        stats = {
-            "state": norm.compute_stats(np.stack([s["state"] for s in samples])),
-            "actions": norm.compute_stats(np.concatenate([s["actions"] for s in samples])),
-        }
+        state, actions = np.stack([s["state"] for s in samples]), np.concatenate([s["actions"] for s in samples])
+    if data.norm_stats is not None:
+        stats = norm.load_norm_stats(data.norm_stats)
+    else:
+        stats = dataset_stats(state, actions)
     for problem in norm.check_stats(stats):
         log.warning("norm stats: %s", problem)
     return dataset, stats
@@ -150,6 +171,8 @@ def train(config: TrainConfig) -> list[dict]:
         step_fn = make_train_step(graphdef, tx, ema_decay=config.ema_decay, accum_steps=config.accum_steps)
 
         def jitted_step(state: TrainState, batch: dict, rng: jax.Array):
+            if config.data.augment:  # a key per step, independent of the step's noise and time samples
+                batch = augment_batch(jax.random.fold_in(jax.random.fold_in(rng, 0xA06), state.step), batch)
             obs = Observation.from_dict({k: v for k, v in batch.items() if k != "actions"})
             return step_fn(state, obs, batch["actions"], rng)
 
@@ -167,21 +190,17 @@ def train(config: TrainConfig) -> list[dict]:
         last_log = time.perf_counter()
         pbar = tqdm.tqdm(range(start, config.num_train_steps), initial=start, total=config.num_train_steps,
                          disable=not is_main, desc=config.name, dynamic_ncols=True)  # fmt: skip
-        # The host builds batch step+1 while the device runs step: batches are pure functions of the step, so
-        # prefetching changes no result, and the loop waits on the loader only when it is slower than the step.
-        prefetch = concurrent.futures.ThreadPoolExecutor(max_workers=1)
-        next_batch = prefetch.submit(loader.batch, start)
+        # grain reads the next batches on host threads while the device runs this step: batches are pure
+        # functions of the step, so prefetching changes no result, and the loop waits only on a slower loader.
+        batches = loader.iterate(start, config.num_train_steps, num_threads=config.data.loader_threads)
         for step in pbar:
-            local = next_batch.result()
-            if step + 1 < config.num_train_steps:
-                next_batch = prefetch.submit(loader.batch, step + 1)
+            local = next(batches)
             if step == start and is_main and config.logging.save_camera_views:
                 _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
             state, info = train_step(state, sharding.put_batch(local, mesh), rng)
             loss = float(info["loss"])
             grad_norm = float(info["grad_norm"])
             if not (math.isfinite(loss) and math.isfinite(grad_norm)):
-                prefetch.shutdown(cancel_futures=True)
                 checkpointer.close()
                 raise TrainingError(
                     f"Non-finite {'loss' if not math.isfinite(loss) else 'gradient norm'} at step {step} "
@@ -210,6 +229,5 @@ def train(config: TrainConfig) -> list[dict]:
                 done % config.checkpoint.save_interval == 0 or done == config.num_train_steps
             ):
                 checkpointer.save(done, state, assets)
-        prefetch.shutdown()
         checkpointer.close()
     return records

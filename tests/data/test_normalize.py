@@ -40,7 +40,7 @@ def test_normalize_unnormalize_round_trip_and_openpi_formulas(quantile):
 
 
 def test_checker_flags_constant_dimensions():
-    values = np.stack([np.linspace(-1, 1, 100), np.zeros(100)], axis=1)
+    values = np.stack([np.linspace(-1, 1, 100), np.full(100, 0.5)], axis=1)
     problems = norm.check_stats({"actions": norm.compute_stats(values)})
     assert any("actions[1]" in p and "near-constant" in p for p in problems)
     assert not any("actions[0]" in p for p in problems)

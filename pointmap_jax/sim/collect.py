@@ -1,0 +1,209 @@
+"""Demonstration collection: scripted experts in batched kitchens -> a calibrated RGB-D dataset.
+
+    python -m pointmap_jax.sim.collect --tasks all --episodes-per-task 50 --camera-jitter low --out data/kitchen_h50
+
+For each kitchen family, batches of episodes (mixed tasks) run their experts on device; only the simulator
+state (qpos, qvel), the actions and success are recorded per step. Successful episodes (cut at their first
+successful step) are then rendered from the stored states with the episode's cameras — the same
+`env.observe` that viewpoint re-rendering uses — validated and staged. Failed attempts are retried with new
+seeds up to `--max-attempts` x N per task. Re-running the same command resumes an interrupted collection
+(staged episodes are kept; attempts continue from the last seed). `--rerender-views K` adds K copies of every
+demo seen from freshly jittered third-person cameras (viewpoint augmentation at collection time).
+Training-distribution settings: "seen" palettes and object instance split "A". Writes `collection.json`
+(per-task attempts, successes and the expert success rate, wall time) next to the dataset.
+"""
+
+import argparse
+import functools
+import json
+import logging
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tqdm
+
+from pointmap_jax.data.dataset import DatasetWriter
+from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim.env import KitchenEnv, make_env
+from pointmap_jax.sim.experts import ExpertState, expert_action, missing_experts
+from pointmap_jax.sim.rerender import jittered_poses, render_episode
+from pointmap_jax.sim.tasks import TASKS
+
+log = logging.getLogger(__name__)
+CHUNK_STEPS = 50  # control steps per device call; the host stops a batch once every env has succeeded
+
+
+@functools.lru_cache(maxsize=4)
+def _env(tasks: tuple[str, ...], jitter: str, image_size: int) -> KitchenEnv:
+    return make_env(tasks, camera_jitter=jitter, image_size=image_size, style="seen", instances="A")
+
+
+@functools.lru_cache(maxsize=4)
+def _programs(env: KitchenEnv):
+    """(reset, run_chunk) jitted once per env."""
+
+    def one(carry, _):
+        state, ex, succeeded = carry
+        action, ex = jax.vmap(lambda s, e: expert_action(env, s, e))(state, ex)
+        record = (state.data.qpos, state.data.qvel, action)
+        state = jax.vmap(env.step)(state, action)
+        succeeded = succeeded | jax.vmap(env.success)(state)
+        return (state, ex, succeeded), (*record, succeeded)
+
+    @jax.jit
+    def run_chunk(state, ex, succeeded):
+        return jax.lax.scan(one, (state, ex, succeeded), None, length=CHUNK_STEPS)
+
+    return jax.jit(jax.vmap(env.reset)), run_chunk
+
+
+def _scene(env: KitchenEnv, state, i: int) -> dict:
+    task_index = int(state.task[i])
+    return {
+        "task": env.tasks[task_index], "variant": int(state.variant[i]),
+        "mount_pos": np.asarray(state.mount_pos[i]).tolist(), "palette": int(state.palette[i]),
+        "family": TASKS[env.tasks[task_index]].family, "style": env.style, "instances": "A",
+        "image_size": env.image_size,
+    }  # fmt: skip
+
+
+def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
+    episode = {
+        "observation": render_episode(env, scene, qpos, qvel, camera_poses),
+        "action": actions.astype(np.float32),
+        "language_instruction": env.instruction(env.tasks.index(scene["task"]), scene["variant"]),
+        "sim": {"qpos": qpos.astype(np.float32), "qvel": qvel.astype(np.float32)},
+    }
+    # exact float32 values (JSON floats are float64): re-rendering needs the poses bit for bit
+    poses = {name: np.asarray(camera_poses[j], np.float32).tolist() for j, name in enumerate(rig.THIRD_PERSON)}
+    writer.add_episode(episode, {**meta, "scene": scene, "camera": {**meta["camera"], "poses_mount_mujoco": poses}})
+
+
+def collect(
+    tasks: list[str], episodes_per_task: int, camera_jitter: str, out: str | pathlib.Path, *, image_size: int = 128,
+    batch: int = 32, seed: int = 0, max_attempts: int = 3, rerender_views: int = 0, progress: bool = True,
+) -> dict:  # fmt: skip
+    """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
+    the collection summary (also written to OUT/collection.json)."""
+    no_expert = sorted(set(tasks) & set(missing_experts()))
+    if no_expert:
+        raise ValueError(f"Tasks without a scripted expert: {no_expert}; collect the others (see missing_experts()).")
+    if camera_jitter not in rig.JITTER:
+        raise ValueError(f"--camera-jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}")
+    out = pathlib.Path(out)
+    writer = DatasetWriter(out, image_size=(image_size, image_size))
+    summary_path = out / "_staging" / "attempts.json"
+    attempts = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    successes: dict[str, int] = {t: 0 for t in tasks}
+    for meta in writer.staged():
+        if meta["scene"]["task"] in successes and meta.get("view", 0) == 0:
+            successes[meta["scene"]["task"]] += 1
+    start = time.perf_counter()
+    families: dict[str, list[str]] = {}
+    for t in tasks:
+        families.setdefault(TASKS[t].family, []).append(t)
+    bar = tqdm.tqdm(total=len(tasks) * episodes_per_task, disable=not progress, desc="collect", dynamic_ncols=True)
+    bar.update(sum(min(n, episodes_per_task) for n in successes.values()))
+    for family_tasks in families.values():
+        env = _env(tuple(family_tasks), camera_jitter, image_size)
+        reset, run_chunk = _programs(env)
+        family_batch = min(batch, sum(episodes_per_task - successes[t] for t in family_tasks))  # one compiled shape
+        while True:
+            queue = []
+            for t in family_tasks:
+                need = episodes_per_task - successes[t]
+                budget = max_attempts * episodes_per_task - attempts.get(t, 0)
+                queue += [t] * max(0, min(need, budget))
+            if not queue:
+                break
+            queue = queue[:family_batch]
+            queue += [queue[-1]] * (family_batch - len(queue))  # one compiled batch shape; extra copies are discarded
+            seeds, used = [], {}
+            for t in queue:
+                k = attempts.get(t, 0) + used.get(t, 0)
+                used[t] = used.get(t, 0) + 1
+                seeds.append([seed, sorted(TASKS).index(t), k])
+            keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(jax.random.key(s[0]), s[1]), s[2]) for s in seeds])
+            state = reset(keys, jnp.asarray([env.tasks.index(t) for t in queue], jnp.int32))
+            ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(family_batch))
+            succeeded = jnp.zeros(family_batch, bool)
+            horizon = max(TASKS[t].horizon for t in queue)
+            records, initial = [], state
+            for _ in range(-(-horizon // CHUNK_STEPS)):
+                (state, ex, succeeded), rec = run_chunk(state, ex, succeeded)
+                records.append(jax.device_get(rec))
+                if bool(jnp.all(succeeded)):
+                    break
+            qpos, qvel, actions, success = (np.concatenate(x) for x in zip(*records, strict=True))
+            counted: dict[str, int] = {}
+            for i, t in enumerate(queue):
+                counted[t] = counted.get(t, 0) + 1
+                if counted[t] > used[t]:
+                    continue  # padding copy
+                won = np.flatnonzero(success[: TASKS[t].horizon, i])
+                if won.size == 0 or successes[t] >= episodes_per_task:
+                    continue
+                n = int(won[0]) + 1
+                scene = _scene(env, initial, i)
+                poses = np.asarray(initial.camera_poses[i])
+                meta = {"seed": seeds[i], "success": True, "view": 0, "camera": {"jitter": camera_jitter}}
+                _stage(writer, env, scene, qpos[:n, i], qvel[:n, i], actions[:n, i], poses, meta)
+                for view in range(1, rerender_views + 1):
+                    key = jax.random.fold_in(keys[i], 1000 + view)
+                    fresh = jittered_poses(key, camera_jitter if camera_jitter != "none" else "low")
+                    rerender_meta = {**meta, "view": view, "camera": {"jitter": camera_jitter, "rerendered": True}}
+                    _stage(writer, env, scene, qpos[:n, i], qvel[:n, i], actions[:n, i], fresh, rerender_meta)
+                successes[t] += 1
+                bar.update(1)
+            for t, k in used.items():
+                attempts[t] = attempts.get(t, 0) + k
+            summary_path.write_text(json.dumps(attempts))
+            bar.set_postfix(expert_success=f"{sum(successes.values()) / max(sum(attempts.values()), 1):.2f}")
+    bar.close()
+    short = {t: successes[t] for t in tasks if successes[t] < episodes_per_task}
+    version_dir = writer.finalize()
+    per_task = {
+        t: {"attempts": attempts.get(t, 0), "successes": successes[t],
+            "success_rate": successes[t] / max(attempts.get(t, 0), 1)}
+        for t in tasks
+    }  # fmt: skip
+    summary = {
+        "tasks": per_task, "episodes_per_task": episodes_per_task, "camera_jitter": camera_jitter,
+        "image_size": image_size,
+        "rerender_views": rerender_views, "seed": seed, "wall_s": time.perf_counter() - start,
+        "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
+        "short": short, "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,
+    }  # fmt: skip
+    (out / "collection.json").write_text(json.dumps(summary, indent=1))
+    if short:
+        log.warning("fewer than %d demos for %s (expert too weak; see collection.json)", episodes_per_task, short)
+    return summary
+
+
+def main(argv=None) -> dict:
+    from pointmap_jax.eval.tables import resolve_tasks
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default="all", help="all | a category (doors, drawers, ...) | comma-separated names")
+    parser.add_argument("--episodes-per-task", type=int, default=50)
+    parser.add_argument("--camera-jitter", default="low", choices=sorted(rig.JITTER))
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--batch", type=int, default=32, help="environments stepped together")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-attempts", type=int, default=3, help="attempts per task, as a multiple of N")
+    parser.add_argument("--rerender-views", type=int, default=0, help="extra jittered viewpoints per demo")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    summary = collect(
+        resolve_tasks(args.tasks), args.episodes_per_task, args.camera_jitter, args.out, image_size=args.image_size,
+        batch=args.batch, seed=args.seed, max_attempts=args.max_attempts, rerender_views=args.rerender_views,
+    )  # fmt: skip
+    print(json.dumps({k: v for k, v in summary.items() if k != "tasks"}, indent=1))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

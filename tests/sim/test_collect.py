@@ -1,0 +1,125 @@
+"""Collected demonstrations: the collector end to end (with an interruption and resume), the physical sanity of
+stored calibration (counter-top pixels land at the counter's height), and viewpoint re-rendering from the
+stored simulator state."""
+
+import functools
+import json
+import pathlib
+
+import jax
+import numpy as np
+import pytest
+
+from pointmap_jax import geometry as geo
+from pointmap_jax.data import schema
+from pointmap_jax.data.dataset import DatasetWriter, DemoDataset
+from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim import collect as collect_mod
+from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim.renderer import render
+from pointmap_jax.sim.rerender import family_env, jittered_poses, rerender_episode
+
+DEBUG_DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "kitchen_debug"
+COUNTER_GEOMS = ("counter_left", "counter_right", "counter_sink_front")
+
+
+@pytest.fixture(scope="module")
+def demos() -> DemoDataset:
+    return DemoDataset(DEBUG_DATA, horizon=10)
+
+
+def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
+    out = tmp_path / "demos"
+
+    def interrupted(self, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(DatasetWriter, "finalize", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        collect_mod.collect(["CloseDrawer"], 1, "low", out, image_size=32, batch=2, progress=False)
+    staged = DatasetWriter(out, image_size=(32, 32)).staged()
+    assert len(staged) == 1 and staged[0]["scene"]["task"] == "CloseDrawer"
+    monkeypatch.undo()
+    summary = collect_mod.collect(["CloseDrawer"], 1, "low", out, image_size=32, batch=2, progress=False)
+    assert summary["tasks"]["CloseDrawer"] == {"attempts": 1, "successes": 1, "success_rate": 1.0}  # no re-run
+    assert json.loads((out / "collection.json").read_text())["short"] == {}
+    ds = DemoDataset(out, horizon=4)
+    assert [e["seed"] for e in ds.episodes] == [staged[0]["seed"]]
+    last = ds.record(len(ds) - 1)
+    assert last["is_last"] and last["is_terminal"] and not ds.record(0)["is_terminal"]
+    assert ds[0]["prompt"].startswith("close")
+
+
+def _counter_mask(env, scene, record, camera_poses, cam: str) -> np.ndarray:
+    """Pixels of `cam` that see a counter-top face, from a geom-id render of the stored state."""
+    ids = _geom_ids(env, rig.CAMERAS.index(cam), scene["image_size"])(
+        env.tasks.index(scene["task"]), scene["variant"], np.asarray(scene["mount_pos"], np.float32),
+        scene["palette"], camera_poses, record["sim"]["qpos"], record["sim"]["qvel"],
+    )  # fmt: skip
+    return np.isin(np.asarray(ids), [env.mj_model.geom(g).id for g in COUNTER_GEOMS])
+
+
+@functools.lru_cache
+def _geom_ids(env, i: int, size: int):
+    def ids(task, variant, mount_pos, palette, camera_poses, qpos, qvel):
+        state = env.pose_from_qpos(env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel))
+        pos, rot, _ = env.camera_world_poses(state)
+        fovy = rig.FOVY_DEG[rig.CAMERAS[i]]
+        return render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[i], rot[i], fovy, size, size)[2]
+
+    return jax.jit(ids)
+
+
+def test_stored_calibration_puts_the_counter_top_at_its_height(demos):
+    """Pointmaps recomputed from stored depth, intrinsics and cam_to_base only (no simulator), for the first and
+    last step of every debug episode: counter-top pixels lie at the counter's height in the base frame."""
+    top_in_base = fx.COUNTER_TOP_M - rig.MOUNT_HEIGHT_M
+    for meta in demos.episodes:
+        scene = meta["scene"]
+        env = family_env(scene["family"], scene["image_size"])
+        poses = np.stack([np.asarray(meta["camera"]["poses_mount_mujoco"][n], np.float32) for n in rig.THIRD_PERSON])
+        for t in (0, meta["num_steps"] - 1):
+            record = demos.record(meta["first_record"] + t)
+            for cam in rig.THIRD_PERSON:
+                c = record["observation"][cam]
+                points, valid = geo.pointmap(schema.depth_to_m(c["depth"]), c["intrinsics"], c["cam_to_base"],
+                                             frame="base")  # fmt: skip
+                points = np.asarray(points)
+                world = points + np.asarray(scene["mount_pos"])  # the base frame is the mount's, unrotated
+                top = _counter_mask(env, scene, record, poses, cam) & np.asarray(valid)
+                top &= world[..., 0] > 0.01  # the top face, not the slab's front face at world x = 0
+                top &= np.abs(world[..., 1] - env.spec.layout.sink_y) > fx.SINK_HALF_Y + 0.025
+                assert top.sum() > 10, (meta["episode_id"], t, cam)
+                assert np.abs(points[top][:, 2] - top_in_base).max() < 5e-3, (meta["episode_id"], t, cam)
+
+
+def test_rerendering_the_stored_state_reproduces_the_stored_frames(demos):
+    meta = demos.episodes[-1]
+    again = rerender_episode(demos, meta["episode_id"])
+    for t in range(meta["num_steps"]):
+        record = demos.record(meta["first_record"] + t)
+        for cam in rig.CAMERAS:
+            for field in ("depth", "rgb", "cam_to_base", "intrinsics"):
+                assert np.array_equal(again[cam][field][t], record["observation"][cam][field]), (t, cam, field)
+        assert np.array_equal(again["ee_pos"][t], record["observation"]["ee_pos"])
+
+
+def test_rerendering_from_a_jittered_pose_shows_the_same_scene_differently(demos):
+    meta = demos.episodes[0]
+    stored = np.stack([np.asarray(meta["camera"]["poses_mount_mujoco"][n], np.float32) for n in rig.THIRD_PERSON])
+    fresh = jittered_poses(jax.random.key(11), "high")
+    assert np.abs(fresh[:, :3, 3] - stored[:, :3, 3]).max() > 0.02
+    moved = rerender_episode(demos, meta["episode_id"], fresh)
+    record = demos.record(meta["first_record"])
+    for cam in rig.THIRD_PERSON:
+        changed = moved[cam]["depth"][0] != record["observation"][cam]["depth"]
+        assert changed.mean() > 0.2, cam
+        c = {k: moved[cam][k][0] for k in ("depth", "intrinsics", "cam_to_base")}
+        points, valid = geo.pointmap(schema.depth_to_m(c["depth"]), c["intrinsics"], c["cam_to_base"], frame="base")
+        top = _counter_mask(family_env("kitchen", meta["scene"]["image_size"]), meta["scene"], record, fresh, cam)
+        world = np.asarray(points) + np.asarray(meta["scene"]["mount_pos"])
+        top &= np.asarray(valid) & (world[..., 0] > 0.01)
+        top &= np.abs(world[..., 1] - family_env("kitchen", 64).spec.layout.sink_y) > fx.SINK_HALF_Y + 0.025
+        assert np.abs(np.asarray(points)[top][:, 2] - (fx.COUNTER_TOP_M - rig.MOUNT_HEIGHT_M)).max() < 5e-3
+    # the wrist camera rides on the hand: unchanged by moving the third-person cameras
+    assert np.array_equal(moved["wrist"]["rgb"][0], record["observation"]["wrist"]["rgb"])
