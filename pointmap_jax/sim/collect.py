@@ -90,7 +90,10 @@ def collect(
     the collection summary (also written to OUT/collection.json)."""
     no_expert = sorted(set(tasks) & set(missing_experts()))
     if no_expert:
-        raise ValueError(f"Tasks without a scripted expert: {no_expert}; collect the others (see missing_experts()).")
+        log.warning("no scripted expert for %s: skipped (listed under `no_expert` in collection.json)", no_expert)
+        tasks = [t for t in tasks if t not in no_expert]
+    if not tasks:
+        raise ValueError(f"None of the tasks has a scripted expert ({no_expert}); see experts.missing_experts().")
     if camera_jitter not in rig.JITTER:
         raise ValueError(f"--camera-jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}")
     out = pathlib.Path(out)
@@ -175,8 +178,11 @@ def collect(
         "image_size": image_size,
         "rerender_views": rerender_views, "seed": seed, "wall_s": time.perf_counter() - start,
         "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
-        "short": short, "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,
+        "short": short, "no_expert": no_expert, "num_episodes": None, "num_steps": None,
+        "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,
     }  # fmt: skip
+    episodes = json.loads((version_dir / "metadata.json").read_text())["episodes"]
+    summary["num_episodes"], summary["num_steps"] = len(episodes), sum(e["num_steps"] for e in episodes)
     (out / "collection.json").write_text(json.dumps(summary, indent=1))
     if short:
         log.warning("fewer than %d demos for %s (expert too weak; see collection.json)", episodes_per_task, short)

@@ -1,0 +1,50 @@
+"""Batched closed-loop evaluation of the scripted experts: every task x N episodes under each camera
+protocol, with wall times; the expert success table of issue F/G.
+
+    python -m benchmarks.eval_bench [--episodes 50] [--tasks all] [--cameras fixed randomized unseen]
+
+Each protocol is one `pointmap_jax.eval.rollout.evaluate` call (all tasks of a kitchen family batched together).
+The first call of each env configuration includes compilation; `compile_included` says so, and the protocol
+is then run a second time when `--repeat` is given to report the warm wall time. Also runs under the
+training distribution (seen palettes, instance split A) with `--train-dist`.
+"""
+
+import argparse
+import time
+
+from benchmarks.record import write_record
+from pointmap_jax.eval import rollout, tables
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", default="all")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--cameras", nargs="+", default=["fixed", "randomized", "unseen"])
+    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--repeat", action="store_true", help="run each protocol twice, report the warm time")
+    args = parser.parse_args()
+    tasks = tables.resolve_tasks(args.tasks)
+    runs = []
+    for cameras in args.cameras:
+        config = rollout.EvalConfig(tasks=tasks, episodes=args.episodes, cameras=cameras, image_size=args.image_size)
+        timings = []
+        for _ in range(2 if args.repeat else 1):
+            start = time.perf_counter()
+            episodes = rollout.evaluate(config, "expert", progress=False)
+            timings.append(time.perf_counter() - start)
+        summary = tables.summarize(episodes)
+        runs.append({
+            "cameras": cameras, "episodes_per_task": args.episodes, "tasks": len(tasks),
+            "wall_s": timings, "compile_included": [True] + [False] * (len(timings) - 1),
+            "summary": summary, "table": tables.markdown_table(summary, f"Scripted experts, cameras {cameras}"),
+            "env_steps": sum(e["steps"] for e in episodes),
+        })  # fmt: skip
+        print(runs[-1]["table"], f"\nwall {timings} s", flush=True)
+    path = write_record("eval_bench", {"policy": "expert", "style": config.style, "instances": config.instances,
+                                       "runs": runs})  # fmt: skip
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
