@@ -22,6 +22,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--max-steps", type=int, default=None, help="cap every task's horizon (smoke runs)")
     parser.add_argument("--style", default="unseen", choices=("seen", "unseen"), help="kitchen palettes")
     parser.add_argument("--instances", default="B", choices=("A", "B"), help="object instance split")
+    parser.add_argument("--videos", type=int, default=0, help="episodes per task written to OUT/videos as mp4")
     parser.add_argument("--tokenizer", help="PaliGemma SentencePiece model, for checkpoints that take text prompts")
     parser.add_argument("--out", default="eval_out")
     args = parser.parse_args(argv)
@@ -54,13 +55,13 @@ def main(argv=None) -> dict:
     config = rollout.EvalConfig(
         tasks=tables.resolve_tasks(args.tasks), episodes=args.episodes, cameras=args.cameras,
         execute_steps=args.execute_steps, seed=args.seed, image_size=args.image_size, max_steps=args.max_steps,
-        style=args.style, instances=args.instances,
+        style=args.style, instances=args.instances, videos=args.videos,
     )  # fmt: skip
     policy, prompt_fn = _policy(args)
     start = time.perf_counter()
-    episodes = rollout.evaluate(config, policy, prompt_fn=prompt_fn)
-    wall = time.perf_counter() - start
     out = pathlib.Path(args.out)
+    episodes = rollout.evaluate(config, policy, prompt_fn=prompt_fn, video_dir=str(out / "videos"))
+    wall = time.perf_counter() - start
     summary = tables.write_results(episodes, out)
     run = {"config": args.config, "checkpoint": args.checkpoint, "policy": args.policy or "checkpoint",
            "eval": {k: v for k, v in vars(config).items()}, "wall_s": wall}  # fmt: skip

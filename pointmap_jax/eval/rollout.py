@@ -17,6 +17,7 @@ randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_p
 import dataclasses
 import functools
 import math
+import pathlib
 from collections.abc import Callable
 
 import jax
@@ -45,6 +46,7 @@ class EvalConfig:
     max_steps: int | None = None  # cap on every task's horizon (smoke runs); None = RoboCasa's horizons
     style: str = "unseen"  # the held-out palettes, as RoboCasa evaluates on its two held-out styles
     instances: str = "B"  # held-out object instances
+    videos: int = 0  # episodes per task recorded as mp4 (the first ones)
 
     def __post_init__(self):
         if self.cameras not in CAMERA_PROTOCOLS:
@@ -91,8 +93,9 @@ _KINDS = ("expert", "random", "zero", "model")
 
 @functools.lru_cache(maxsize=8)
 def _stepper(env: KitchenEnv, execute_steps: int):
-    """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> advanced batch. The policy
-    kind is traced (an index into _KINDS), so one compiled program serves every policy."""
+    """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> (advanced batch, qpos after
+    each step [E, B, nq]). The policy kind is traced (an index into _KINDS), so one compiled program serves
+    every policy."""
 
     def one(carry, xs, kind):
         state, ex, succeeded, steps, horizon = carry
@@ -110,14 +113,14 @@ def _stepper(env: KitchenEnv, execute_steps: int):
         ex = _where(live, ex_next, ex)
         now = jax.vmap(env.success)(state)
         steps = steps + live.astype(jnp.int32)
-        return (state, ex, succeeded | (live & now), steps, horizon), None
+        return (state, ex, succeeded | (live & now), steps, horizon), state.data.qpos
 
     @jax.jit
     def advance(state, ex, succeeded, steps, horizon, chunk, key, kind):
         xs = (jnp.swapaxes(chunk, 0, 1), jax.random.split(key, execute_steps))  # chunk as [E, B, 7]
         carry = (state, ex, succeeded, steps, horizon)
-        (state, ex, succeeded, steps, _), _ = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
-        return state, ex, succeeded, steps
+        (state, ex, succeeded, steps, _), qpos = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
+        return state, ex, succeeded, steps, qpos
 
     return advance
 
@@ -151,10 +154,13 @@ def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
 
 
 def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: bool = True,
-             prompt_fn: Callable[[str], dict] | None = None) -> list[dict]:  # fmt: skip
+             prompt_fn: Callable[[str], dict] | None = None, video_dir: str | None = None) -> list[dict]:  # fmt: skip
     """Runs config.episodes episodes of every task; returns one record per episode. `policy` is a builtin name
     or an object with `infer(obs) -> {"actions": [H, 7]}` (e.g. `serving.Policy`); `prompt_fn(instruction)`
-    gives the prompt keys of its observation (default: a `prompt` string)."""
+    gives the prompt keys of its observation (default: a `prompt` string). With config.videos = K, the first K
+    episodes of every task are written to `video_dir` as mp4 (their record's `video`)."""
+    if config.videos and video_dir is None:
+        raise ValueError("config.videos > 0 needs a video_dir")
     if isinstance(policy, str) and policy not in BUILTIN_POLICIES:
         raise ValueError(f"policy must be one of {BUILTIN_POLICIES} or a Policy object, got {policy!r}")
     families: dict[str, list[str]] = {}
@@ -164,7 +170,7 @@ def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: b
     for family_tasks in families.values():
         env = _env(tuple(family_tasks), CAMERA_PROTOCOLS[config.cameras], config.image_size, config.style,
                    config.instances)  # fmt: skip
-        records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn)
+        records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir)
     return records
 
 
@@ -175,8 +181,10 @@ def _env(tasks: tuple[str, ...], jitter: str, image_size: int, style: str, insta
     return make_env(tasks, camera_jitter=jitter, image_size=image_size, style=style, instances=instances)
 
 
-def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
+def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir):
     state, horizon, meta = _reset_batch(env, config, family_tasks)
+    recorded = [i for i, m in enumerate(meta) if m["seed"][2] < config.videos]
+    trajectories = [np.asarray(state.data.qpos)[recorded]]  # [chunk steps, recorded envs, nq] blocks
     kind = policy if isinstance(policy, str) else "model"
     advance = _stepper(env, config.execute_steps)
     kind_index = jnp.int32(_KINDS.index(kind))
@@ -204,11 +212,23 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn):
                 out = np.asarray(policy.infer(request)["actions"])[: config.execute_steps, :7]
                 actions[i, : len(out)] = out
             chunk = jnp.asarray(actions)
-        state, ex, succeeded, steps = advance(
+        state, ex, succeeded, steps, qpos = advance(
             state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index
         )
+        if recorded:
+            trajectories.append(np.asarray(qpos[:, np.asarray(recorded)]))
         bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))
     camera_poses = np.asarray(state.camera_poses)
+    if recorded:
+        from pointmap_jax.eval.videos import episode_frames, write_mp4
+
+        qpos = np.concatenate([trajectories[0][None], *trajectories[1:]])  # [1 + steps, recorded, nq]
+        for j, i in enumerate(recorded):
+            scene = {"task": meta[i]["task"], "variant": int(state.variant[i]), "palette": int(state.palette[i]),
+                     "mount_pos": np.asarray(state.mount_pos[i])}  # fmt: skip
+            frames = episode_frames(env, scene, qpos[: int(steps[i]) + 1, j], camera_poses[i])
+            name = f"{meta[i]['task']}_{meta[i]['seed'][2]:03d}_{'success' if succeeded[i] else 'fail'}.mp4"
+            meta[i]["video"] = str(write_mp4(pathlib.Path(video_dir) / name, frames))
     for i, m in enumerate(meta):
         m.update(
             success=bool(succeeded[i]), steps=int(steps[i]), instruction=prompts[i], cameras=config.cameras,

@@ -4,9 +4,13 @@ evaluated through the serving transforms."""
 
 import json
 
+import imageio_ffmpeg
+import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
-from pointmap_jax.eval import cli
+from pointmap_jax.eval import cli, rollout
 
 TASKS = "CloseDrawer,TurnOnMicrowave"
 COMMON = ["--tasks", TASKS, "--episodes", "2", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
@@ -20,7 +24,7 @@ def _run(tmp_path, *args):
 
 
 def test_expert_succeeds_and_zero_action_fails(tmp_path):
-    summary, results, table = _run(tmp_path / "expert", "--policy", "expert")
+    summary, results, table = _run(tmp_path / "expert", "--policy", "expert", "--videos", "1")
     assert summary["tasks"]["CloseDrawer"]["success_rate"] == 1.0
     assert summary["tasks"]["TurnOnMicrowave"]["success_rate"] == 1.0
     assert len(results["episodes"]) == 4 and all(ep["success"] for ep in results["episodes"])
@@ -28,8 +32,28 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
         assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and len(ep["seed"]) == 3
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
     assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
+    _check_video(results["episodes"])
     summary, results, _ = _run(tmp_path / "zero", "--policy", "zero")
     assert summary["average"] == 0.0 and all(ep["steps"] == 50 for ep in results["episodes"])
+
+
+def _check_video(episodes):
+    """One mp4 per task (episode 0): a frame per step plus the first, cameras side by side over their pointmaps,
+    the first frame's RGB row showing what the env observed at reset (up to H.264 loss)."""
+    videos = [ep for ep in episodes if "video" in ep]
+    assert sorted(ep["task"] for ep in videos) == sorted(TASKS.split(",")) and all(ep["seed"][2] == 0 for ep in videos)
+    env = rollout._env(tuple(TASKS.split(",")), "none", 32, "unseen", "B")
+    for ep in videos:
+        reader = imageio_ffmpeg.read_frames(ep["video"])
+        meta = next(reader)
+        frames = [np.frombuffer(f, np.uint8).reshape(64, 96, 3) for f in reader]
+        assert meta["size"] == (96, 64) and len(frames) == ep["steps"] + 1
+        key = rollout.episode_keys(0, rollout.TASK_ORDER.index(ep["task"]), 1)
+        state = jax.vmap(env.reset)(key, jnp.asarray([env.tasks.index(ep["task"])]))
+        obs = jax.vmap(env.observe)(state)
+        top = np.concatenate([np.asarray(obs["images"][c][0]) for c in env.cameras], axis=1)
+        assert np.abs(frames[0][:32].astype(float) - top).mean() < 12
+        assert frames[0][32:].max() > 0  # the pointmap row is drawn
 
 
 def test_trained_checkpoint_is_evaluated(tmp_path, debug_checkpoint):
