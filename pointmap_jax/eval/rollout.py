@@ -6,8 +6,9 @@ with early termination) or reach their task's horizon. Policies:
 
 * `expert`: the scripted experts (`sim.experts`), acting every step inside the scan (no host round trip);
 * `random`: uniform actions in [-1, 1] with a random gripper; `zero`: no motion, gripper open;
-* a trained checkpoint (`serving.Policy`): once per chunk per env on the host, through exactly the serving
-  transforms (normalisation from the checkpoint's assets, geometry on device inside `sample_actions`).
+* a trained checkpoint (`serving.Policy`): once per chunk, one `infer_batch` call for the whole batch through
+  exactly the serving transforms (normalisation from the checkpoint's assets, geometry on device inside
+  `sample_actions`); an object with only `infer(obs)` is called per live env.
 
 Camera protocols: `fixed` (RoboCasa's reference poses), `randomized` (per-episode `low` jitter, the paper's
 randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_pose`). Episode seeds are
@@ -186,6 +187,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     recorded = [i for i, m in enumerate(meta) if m["seed"][2] < config.videos]
     trajectories = [np.asarray(state.data.qpos)[recorded]]  # [chunk steps, recorded envs, nq] blocks
     kind = policy if isinstance(policy, str) else "model"
+    batched = kind == "model" and hasattr(policy, "infer_batch")
     advance = _stepper(env, config.execute_steps)
     kind_index = jnp.int32(_KINDS.index(kind))
     observe = _batched_observe(env)
@@ -206,11 +208,18 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         if kind == "model":
             obs = jax.device_get(observe(state))
             actions = np.zeros((n, config.execute_steps, 7), np.float32)
-            for i in np.flatnonzero(live):
+            requests = []
+            for i in range(n) if batched else np.flatnonzero(live):
                 request = model_observation(env, obs, i)
                 request.update(prompt_fn(prompts[i]) if prompt_fn else {"prompt": prompts[i]})
-                out = np.asarray(policy.infer(request)["actions"])[: config.execute_steps, :7]
-                actions[i, : len(out)] = out
+                requests.append(request)
+            if batched:  # one model call for the whole batch (a fixed shape: finished envs ride along)
+                out = policy.infer_batch(requests)[:, : config.execute_steps, :7]
+                actions[:, : out.shape[1]] = out
+            else:
+                for i, request in zip(np.flatnonzero(live), requests, strict=True):
+                    out = np.asarray(policy.infer(request)["actions"])[: config.execute_steps, :7]
+                    actions[i, : len(out)] = out
             chunk = jnp.asarray(actions)
         state, ex, succeeded, steps, qpos = advance(
             state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index

@@ -223,6 +223,27 @@ class Policy:
             sample["tokenized_prompt_mask"] = np.asarray(obs.get("tokenized_prompt_mask", ids != 0), bool)
         return sample
 
+    def infer_batch(self, observations: list[dict], noise: np.ndarray | None = None) -> np.ndarray:
+        """Actions [N, action_horizon, action_dim] for N observations in one model call (batched closed-loop
+        evaluation); each observation is validated as in `infer`. noise: optional [N, horizon, model action dim]."""
+        samples = [self._validate(obs) for obs in observations]
+        batch = to_model_batch(
+            samples, camera_slots=self.camera_slots, stats=self.stats, quantile=self.quantile,
+            action_dim=self.config.action_dim,
+        )  # fmt: skip
+        shape = (len(samples), self.config.action_horizon, self.config.action_dim)
+        if noise is None:
+            noise = jax.random.normal(jax.random.fold_in(self._key, self._calls), shape)
+        self._calls += 1
+        actions = np.asarray(
+            self._sample(self._params, batch, self._key, jnp.asarray(noise, jnp.float32).reshape(shape))
+        )
+        actions = norm.unnormalize(actions[..., : self.action_dim], self.stats["actions"], quantile=self.quantile)
+        if self.action_frame_camera is not None:
+            cams = np.stack([s["cameras"][self.action_frame_camera]["cam_to_base"] for s in samples])
+            actions = np.asarray(actions_from_camera_frame(actions, cams))
+        return actions.astype(np.float32)
+
     def infer(self, obs: dict, *, _warmup: bool = False) -> dict:
         t0 = time.perf_counter()
         sample = self._validate(obs)

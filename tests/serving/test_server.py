@@ -132,3 +132,16 @@ def test_policy_validation_names_the_key(policy):
     del obs["ee_pos"]
     with pytest.raises(ObservationError, match="ee_pos"):
         policy.infer(obs)
+
+
+def test_batched_inference_matches_single_calls(policy):
+    """`infer_batch` (batched evaluation) gives each observation the actions `infer` gives it alone (same noise),
+    up to float reassociation across the batch."""
+    observations = [_observation(policy, seed) for seed in (1, 2, 3)]
+    noise = np.stack([obs.pop("noise") for obs in observations])
+    batched = policy.infer_batch(observations, noise)
+    assert batched.shape == (3, 10, 7) and batched.dtype == np.float32
+    for obs, n, got in zip(observations, noise, batched, strict=True):
+        np.testing.assert_allclose(got, policy.infer({**obs, "noise": n})["actions"], atol=1e-4, rtol=1e-4)
+    with pytest.raises(ObservationError, match="state"):
+        policy.infer_batch([{**observations[0], "state": np.zeros(3)}])
