@@ -253,3 +253,33 @@ def test_object_task_resets_settles_and_succeeds(objects_env, objects_fns, task)
     instruction = env.instruction(index, int(state.variant))
     if task.startswith("PnP"):
         assert objects.CATEGORIES[int(state.variant)].name in instruction
+
+
+@pytest.mark.parametrize("task", ["OpenDrawer", "TurnOnStove"])
+def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
+    """The observation of a kitchen state against MuJoCo's OpenGL renderer (EGL) of the same state
+    (`env.to_mujoco`): the wrist camera, an MJCF camera both renderers place from the model, looking at the
+    task's fixture."""
+    reset, _, observe, _ = fns
+    state = reset(jax.random.key(3), env.tasks.index(task))
+    obs = observe(state)
+    model, data = env.to_mujoco(state)
+    renderer = mujoco.Renderer(model, SIZE, SIZE)
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, "panda_wrist")
+    ref_depth = renderer.render().copy()
+    renderer.disable_depth_rendering()
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, "panda_wrist")
+    seg = renderer.render().copy()
+    renderer.close()
+    ref_ids = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+    pos, rot, _ = env.camera_world_poses(env.pose_from_qpos(state))
+    _, _, ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[2], rot[2], rig.FOVY_DEG["wrist"],
+                       SIZE, SIZE, rgba=env.episode_rgba(state), geom_size=env.model(state).geom_size)  # fmt: skip
+    ids = np.asarray(ids)
+    assert (ids == ref_ids).mean() >= 0.98 and len(np.unique(ids[ids >= 0])) >= 3
+    depth = np.asarray(obs["depth"]["wrist"])
+    both = (ids >= 0) & (ref_ids >= 0) & (ids == ref_ids)
+    err = np.abs(depth - ref_depth)[both]
+    assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
