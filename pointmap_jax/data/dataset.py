@@ -233,10 +233,11 @@ class DemoDataset:
     A sample: `cameras` {name: {rgb uint8 [H, W, 3], depth float32 [H, W] m (0 = invalid), intrinsics [3, 3],
     cam_to_base [4, 4]}}, `state` [8], `ee_pos` [3], `actions` [horizon, 7] (steps t..t+horizon-1 of the
     episode, padded with its last action), `action_is_pad` [horizon] bool, `prompt` str, `episode_id`, `step`;
-    with a `tokenizer`, also `tokenized_prompt` / `tokenized_prompt_mask`.
+    with `tokenize(prompt, state) -> (ids [L], mask [L])` (e.g. a tokenizer with pi0.5's discretised state), also
+    `tokenized_prompt` / `tokenized_prompt_mask`.
     """
 
-    def __init__(self, root: str | os.PathLike, *, horizon: int, tokenizer=None) -> None:
+    def __init__(self, root: str | os.PathLike, *, horizon: int, tokenize=None) -> None:
         import tensorflow_datasets as tfds
 
         self.path = dataset_dir(root)
@@ -254,7 +255,7 @@ class DemoDataset:
             )
         self.first = np.asarray([e["first_record"] for e in self.episodes])
         self.lengths = np.asarray([e["num_steps"] for e in self.episodes])
-        self.horizon, self.tokenizer = horizon, tokenizer
+        self.horizon, self.tokenize = horizon, tokenize
 
     def __len__(self) -> int:
         return len(self.source)
@@ -295,6 +296,6 @@ class DemoDataset:
             "cameras": cameras, "state": self.index["state"][i], "ee_pos": obs["ee_pos"], "actions": actions,
             "action_is_pad": is_pad, "prompt": prompt, "episode_id": int(rec["episode_id"]), "step": int(rec["step"]),
         }  # fmt: skip
-        if self.tokenizer is not None:
-            sample["tokenized_prompt"], sample["tokenized_prompt_mask"] = self.tokenizer.tokenize(prompt)
+        if self.tokenize is not None:
+            sample["tokenized_prompt"], sample["tokenized_prompt_mask"] = self.tokenize(prompt, sample["state"])
         return sample

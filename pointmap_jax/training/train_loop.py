@@ -86,11 +86,7 @@ def make_dataset(config: TrainConfig):
             log.info("dataset %s missing: collecting %s", data.path, recipe)
             collect(list(recipe.tasks), recipe.episodes_per_task, recipe.camera_jitter, data.path,
                     image_size=recipe.image_size, seed=recipe.seed, rerender_views=recipe.rerender_views)  # fmt: skip
-        if data.tokenizer is not None:
-            tokenizer = PaligemmaTokenizer(data.tokenizer, model.max_token_len)
-        else:
-            tokenizer = WordHashTokenizer(model.max_token_len)
-        dataset = DemoDataset(data.path, horizon=model.action_horizon, tokenizer=tokenizer)
+        dataset = DemoDataset(data.path, horizon=model.action_horizon)
         state, actions = dataset.index["state"], dataset.index["action"]
     else:
         dataset = SyntheticKitchen(
@@ -105,6 +101,20 @@ def make_dataset(config: TrainConfig):
         stats = dataset_stats(state, actions)
     for problem in norm.check_stats(stats):
         log.warning("norm stats: %s", problem)
+    if data.kind == "rlds":
+        if data.tokenizer is not None:
+            tokenizer = PaligemmaTokenizer(data.tokenizer, model.max_token_len)
+        else:
+            tokenizer = WordHashTokenizer(model.max_token_len)
+
+        def tokenize(prompt: str, raw_state: np.ndarray):
+            # pi0.5 reads the normalised, discretised state in its prompt: exactly what serving.Policy sends
+            normed = (
+                norm.normalize(raw_state, stats["state"], quantile=model.pi05) if model.discrete_state_input else None
+            )
+            return tokenizer.tokenize(prompt, normed)
+
+        dataset.tokenize = tokenize
     return dataset, stats
 
 

@@ -17,7 +17,8 @@ DEBUG_DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "kitchen_deb
 
 @pytest.fixture(scope="module")
 def dataset():
-    return DemoDataset(DEBUG_DATA, horizon=10, tokenizer=WordHashTokenizer(16))
+    words = WordHashTokenizer(16)
+    return DemoDataset(DEBUG_DATA, horizon=10, tokenize=lambda prompt, state: words.tokenize(prompt))
 
 
 def _loader(dataset, **kw):
