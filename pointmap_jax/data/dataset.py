@@ -24,31 +24,10 @@ from collections.abc import Iterator, Mapping
 import numpy as np
 
 from pointmap_jax.data import schema
+from pointmap_jax.paths import flatten, unflatten
 
 DATASET_NAME = "kitchen_demos"
 VERSION = "1.0.0"
-
-
-def _flatten(tree: Mapping, prefix: str = "") -> dict[str, np.ndarray]:
-    out = {}
-    for k, v in tree.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, key + "/"))
-        else:
-            out[key] = v
-    return out
-
-
-def _unflatten(flat: Mapping[str, object]) -> dict:
-    out: dict = {}
-    for key, v in flat.items():
-        *parents, leaf = key.split("/")
-        node = out
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[leaf] = v
-    return out
 
 
 def _png(rgb: np.ndarray) -> bytes:
@@ -126,12 +105,12 @@ class DatasetWriter:
         steps = np.asarray(episode["action"]).shape[0]
         if steps < 1:
             raise schema.StepError(f"episode {episode_id}: has no steps")
-        flat = _flatten({k: v for k, v in episode.items() if k != "language_instruction"})
+        flat = flatten({k: v for k, v in episode.items() if k != "language_instruction"})
         for key, value in flat.items():
             if np.shape(value)[:1] != (steps,):
                 raise schema.StepError(f"episode {episode_id}: field `{key}` has {np.shape(value)[:1]} steps, not {steps}")
         for t in range(steps):
-            step = _unflatten({k: v[t] for k, v in flat.items()})
+            step = unflatten({k: v[t] for k, v in flat.items()})
             step["language_instruction"] = episode["language_instruction"]
             schema.validate_step(
                 step, episode=episode_id, t=t, image_size=self.image_size, action_bound=self.action_bound
@@ -152,7 +131,7 @@ class DatasetWriter:
                 arrays = {k: z[k] for k in z.files}
             n = meta["num_steps"]
             for t in range(n):
-                step = _unflatten({k: v[t] for k, v in arrays.items()})
+                step = unflatten({k: v[t] for k, v in arrays.items()})
                 for cam in schema.CAMERAS:
                     step["observation"][cam]["rgb"] = _png(step["observation"][cam]["rgb"])
                 step.update(

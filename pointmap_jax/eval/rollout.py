@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import tqdm
 
-from pointmap_jax import geometry as geo
+from pointmap_jax.data.schema import kitchen_state
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action
@@ -148,9 +148,7 @@ def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
         for c in env.cameras
     }
     ee_pos = np.asarray(obs["ee_pos"][i], np.float32)
-    rot = np.asarray(geo.quat_to_mat(jnp.asarray(obs["ee_quat"][i])))
-    axis_angle = np.asarray(geo.mat_to_axis_angle(jnp.asarray(rot)))
-    state = np.concatenate([ee_pos, axis_angle, np.asarray(obs["gripper"][i]), [0.0]]).astype(np.float32)
+    state = kitchen_state(ee_pos, np.asarray(obs["ee_quat"][i]), np.asarray(obs["gripper"][i]))
     return {"cameras": cameras, "state": state, "ee_pos": ee_pos}
 
 

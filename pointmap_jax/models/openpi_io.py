@@ -24,6 +24,7 @@ from pointmap_jax.models.gemma import GemmaConfig
 from pointmap_jax.models.lora import LoRAConfig
 from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig
+from pointmap_jax.paths import flatten, unflatten
 
 log = logging.getLogger(__name__)
 
@@ -45,31 +46,6 @@ LAYOUTS = {
     "paligemma_npz": Layout("params/"),
 }
 PALIGEMMA_NPZ_ROOT = "PaliGemma/"
-
-
-# -- flat <-> nested ---------------------------------------------------------------------------------------
-def flatten(tree: Mapping, prefix: str = "") -> dict[str, object]:
-    """Nested dict -> {'a/b/c': leaf}."""
-    out = {}
-    for key, value in tree.items():
-        path = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(flatten(value, path + "/"))
-        else:
-            out[path] = value
-    return out
-
-
-def unflatten(flat: Mapping[str, object]) -> dict:
-    """{'a/b/c': leaf} -> nested dict."""
-    out: dict = {}
-    for path, value in flat.items():
-        node = out
-        *parents, leaf = path.split("/")
-        for name in parents:
-            node = node.setdefault(name, {})
-        node[leaf] = value
-    return out
 
 
 # -- reading -----------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """On-device augmentation keeps RGB, depth and calibration consistent: every augmented pixel lifts (with the
-augmented K and cam_to_base) to a point of the same scene, and its colour is the scene's colour there."""
+augmented K and cam_to_base) to the source pixel it was sampled from: same depth, bilinear colour."""
 
 import jax
 import numpy as np
