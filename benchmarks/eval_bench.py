@@ -41,9 +41,11 @@ def main() -> None:
             "env_steps": sum(e["steps"] for e in episodes),
         })  # fmt: skip
         print(runs[-1]["table"], f"\nwall {timings} s", flush=True)
-    path = write_record("eval_bench", {"policy": "expert", "style": config.style, "instances": config.instances,
-                                       "runs": runs})  # fmt: skip
-    print(f"wrote {path}")
+        # One record per protocol, written as soon as it finishes, so a run cut off by a time limit keeps
+        # the protocols it completed.
+        path = write_record("eval_bench", {"policy": "expert", "style": config.style, "instances": config.instances,
+                                           "runs": runs[-1:]})  # fmt: skip
+        print(f"wrote {path}", flush=True)
 
 
 if __name__ == "__main__":
