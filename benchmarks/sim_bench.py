@@ -58,7 +58,9 @@ def main() -> None:
             f"frames/s, {row['env_steps_per_s_with_rendering']:9.1f} env-steps/s with rendering",
             flush=True,
         )
-    print(f"wrote {write_record('sim_bench', {'family': args.family, 'rows': rows, 'steps_per_call': args.steps})}")
+        # Written after every batch size (each a new record holding the rows so far): compilation grows with
+        # the batch, and a run cut off by a time limit keeps what it measured.
+        print(f"wrote {write_record('sim_bench', {'family': args.family, 'rows': rows, 'steps_per_call': args.steps})}")
 
 
 if __name__ == "__main__":

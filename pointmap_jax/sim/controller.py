@@ -3,8 +3,10 @@
 Action (7-D, [-1, 1], the project's convention): delta EE position (x pos_scale m) and delta EE rotation as
 axis-angle (x rot_scale rad), both in the robot base frame and relative to the EE pose achieved at the start
 of the control step, plus the gripper command (-1 open, +1 close). The step's EE target is solved by a few
-damped-least-squares IK iterations on the kinematics; the solution is held as the arm's position targets
-during the physics substeps.
+damped-least-squares IK iterations on the kinematics; the arm's position targets move from the joint angles at
+the start of the step to that solution along a smoothstep profile over the first `ramp_fraction` of the physics
+substeps, then hold. (A step change of the targets of the stiff joint servos jerks the hand at hundreds of
+m/s^2 for one substep: enough to shake a grasped object out of the fingers.)
 Pure JAX: jit/vmap over environments.
 """
 
@@ -25,6 +27,7 @@ class ControllerConfig:
     damping: float = 0.05
     ik_iterations: int = 8
     max_joint_step: float = 0.2  # rad per IK iteration (keeps far targets stable)
+    ramp_fraction: float = 0.6  # of the control period over which the joint targets move to the IK solution
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,16 +113,21 @@ def solve_ik(
 def control_step(
     model: mjx.Model, data: mjx.Data, action: jax.Array, arm: ArmIndices, cfg: ControllerConfig
 ) -> mjx.Data:
-    """Applies one 7-D action for 1 / control_hz seconds of physics (substeps = control period / timestep):
-    the IK solution of the step's EE target is held as the arm's position targets while physics runs."""
+    """Applies one 7-D action for 1 / control_hz seconds of physics (substeps = control period / timestep): the
+    arm's position targets ramp from the current joint angles to the IK solution of the step's EE target, then
+    hold while physics runs."""
     substeps = max(1, round(1.0 / (cfg.control_hz * float(model.opt.timestep))))
+    ramp = max(1, round(cfg.ramp_fraction * substeps))
     target_pos, target_rot = step_target(action, *ee_pose_in_base(data, arm), cfg)
     q_target = solve_ik(model, data, arm, target_pos, target_rot, cfg)
+    q_start = data.qpos[jnp.asarray(arm.qpos)]
     grip = jnp.where(action[6] > 0, arm.gripper_closed, arm.gripper_open)
-    ctrl = data.ctrl.at[jnp.asarray(arm.actuators)].set(q_target).at[arm.gripper_actuator].set(grip)
+    actuators = jnp.asarray(arm.actuators)
 
-    def substep(d, _):
-        return mjx.step(model, d), None
+    def substep(d, i):
+        u = jnp.minimum((i + 1) / ramp, 1.0)
+        q = q_start + u * u * (3.0 - 2.0 * u) * (q_target - q_start)
+        return mjx.step(model, d.replace(ctrl=d.ctrl.at[actuators].set(q).at[arm.gripper_actuator].set(grip))), None
 
-    data, _ = jax.lax.scan(substep, data.replace(ctrl=ctrl), None, length=substeps)
+    data, _ = jax.lax.scan(substep, data, jnp.arange(substeps))
     return data

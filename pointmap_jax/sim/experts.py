@@ -22,7 +22,10 @@ import jax.numpy as jnp
 
 from pointmap_jax.geometry import mat_to_axis_angle
 from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim.objects import PROXIES
 from pointmap_jax.sim.tasks import TASKS
+from pointmap_jax.sim.tasks import placement as pl
+from pointmap_jax.sim.tasks.pnp import PAN_FLOOR_Z
 
 OPEN, CLOSE = -1.0, 1.0
 DOWN = jnp.asarray([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # TCP axes (columns): fingers down
@@ -278,6 +281,81 @@ def _close_double(h, data, variant):
     doors = _door_hinges(h)
     right, left = _push_closed(*doors["double_r"]), _push_closed(*doors["double_l"])
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), right, left)
+
+
+# -- pick and place --------------------------------------------------------------------------------------------
+GRASP_BELOW_CENTRE_M = 0.004  # the TCP this far below the object's centre: the finger pads span the centre
+RELEASE_GAP_M = 0.012  # the object's bottom this far above its destination's top face when the fingers open
+CARRY_CLEARANCE_M = 0.12  # the object's bottom this far above both supports while it is carried
+CARRY_SPEED = 0.35  # of the action's full step (0.05 m): faster carries shake spheres out of the flat pads
+
+
+def _object_yaw(h, data, variant):
+    """Yaw of the hand that closes the fingers across the target object's narrow side: along a box's local y
+    (the categories' boxes are longest along x), across a capsule's axis; wrapped to [-pi/2, pi/2)."""
+    geom = pl.target_geom(h, variant)
+    rot = data.geom_xmat[geom].reshape(3, 3)
+    is_capsule = jnp.asarray(h["category_proxy"])[variant] == PROXIES.index("capsule")
+    axis = jnp.where(is_capsule, rot[:, 2], rot[:, 0])  # a capsule's long axis is its geom z
+    return jnp.mod(jnp.arctan2(axis[1], axis[0]) + math.pi / 2, math.pi) - math.pi / 2
+
+
+def _pick_and_place(h, data, variant, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15)):
+    """Top-down grasp of the target object (fingers across its narrow side), carry at a clearance over both
+    supports, lower until its bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away.
+    source_top / dest_top: world z of the faces the object leaves and lands on (constants or fixture state,
+    never the moving object, so the carry height stays put)."""
+    obj = pl.target_pos(h, data, variant)
+    yaw = _object_yaw(h, data, variant)
+    half_height = pl.target_half_height(h, variant)
+    grasp = obj - _v(0, 0, GRASP_BELOW_CENTRE_M)
+    carry_z = jnp.maximum(source_top, dest_top) + CARRY_CLEARANCE_M + half_height
+    release_z = dest_top + RELEASE_GAP_M + half_height - GRASP_BELOW_CENTRE_M
+    dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), release_z[None]])
+    up = jnp.stack([obj[0], obj[1], carry_z])
+    over = jnp.stack([dest[0], dest[1], carry_z])
+    return waypoints(
+        (obj + _v(0, 0, 0.12), OPEN, yaw, 0.01, 60),
+        (grasp, OPEN, yaw, 0.005, 40, 0.4),
+        (grasp, CLOSE, yaw, 0.0, 12),
+        (up, CLOSE, yaw, 0.02, 60, CARRY_SPEED),
+        (over, CLOSE, yaw, 0.02, 120, CARRY_SPEED),
+        (dest, CLOSE, yaw, 0.008, 50, 0.3),
+        (dest, OPEN, yaw, 0.0, 10),
+        (dest + _v(0, 0, 0.10), OPEN, yaw, 0.02, 30),
+        (dest + _v(*retreat), OPEN, yaw, 0.02, 40),
+    )
+
+
+def _support_top(h, data, geom_name):
+    geom = h["support_geoms"][geom_name]
+    return data.geom_xpos[geom][2] + h["geom_size"][geom][2]
+
+
+def _receptacle(h, data, name):
+    """(xy, top z of its floor) of the plate or the pan, where it is now."""
+    return pl.body_pos(h, data, name)[:2], _support_top(h, data, f"{name}_base")
+
+
+@register("PnPCounterToSink")
+def _pnp_counter_to_sink(h, data, variant):
+    lo, hi = pl.interior(h, "sink")
+    return _pick_and_place(h, data, variant, fx.COUNTER_TOP_M, (lo[:2] + hi[:2]) / 2, lo[2])
+
+
+def _to_receptacle(name, source_top):
+    def expert(h, data, variant):
+        xy, top = _receptacle(h, data, name)
+        return _pick_and_place(h, data, variant, jnp.asarray(source_top, jnp.float32), xy, top)
+
+    return expert
+
+
+for _task, _dest, _source_top in (
+    ("PnPSinkToCounter", "plate", fx.SINK_BOTTOM_Z), ("PnPCounterToStove", "pan", fx.COUNTER_TOP_M),
+    ("PnPStoveToCounter", "plate", PAN_FLOOR_Z),
+):  # fmt: skip
+    register(_task)(_to_receptacle(_dest, _source_top))
 
 
 def expert_waypoints(env, state) -> Waypoints:

@@ -246,10 +246,10 @@ def sink(m: Mjcf, y: float) -> None:
     (xa, xb), hy, t, zb = SINK_X, SINK_HALF_Y, 0.02, SINK_BOTTOM_Z
     top = COUNTER_TOP_M
     m.box("sink_bottom", (xa, y - hy, zb - t), (xb, y + hy, zb), "metal", "support")
-    m.box("sink_wall_front", (xa - t, y - hy - t, zb - t), (xa, y + hy + t, top), "metal")
-    m.box("sink_wall_back", (xb, y - hy - t, zb - t), (xb + t, y + hy + t, top), "metal")
-    m.box("sink_wall_l", (xa, y + hy, zb - t), (xb, y + hy + t, top), "metal")
-    m.box("sink_wall_r", (xa, y - hy - t, zb - t), (xb, y - hy, top), "metal")
+    m.box("sink_wall_front", (xa - t, y - hy - t, zb - t), (xa, y + hy + t, top), "metal", "support")
+    m.box("sink_wall_back", (xb, y - hy - t, zb - t), (xb + t, y + hy + t, top), "metal", "support")
+    m.box("sink_wall_l", (xa, y + hy, zb - t), (xb, y + hy + t, top), "metal", "support")
+    m.box("sink_wall_r", (xa, y - hy - t, zb - t), (xb, y - hy, top), "metal", "support")
     m.site("sink_interior_lo", (xa, y - hy, zb))
     m.site("sink_interior_hi", (xb, y + hy, top))
     fx = (xb + COUNTER_DEPTH_M) / 2 + 0.01

@@ -121,6 +121,7 @@ def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False)
     m.raw(panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=0, finger_conaffinity=0))
     m.end()
     pairs = [(f, g, 1.5) for f in FINGERS for g in m.roles["interactive"]]
+    grasp, rolling = [], []
     if objects:
         bottoms = obj.add_objects(m)
         receptacles = m.roles["receptacle"]
@@ -129,13 +130,16 @@ def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False)
             pairs += [(g, s, 1.0) for g in geoms for s in supports]
             if name.startswith("obj_"):
                 pairs += [(g, r, 1.0) for g in geoms for r in receptacles]
-        pairs += [(f, g, 1.5) for f in FINGERS for g in m.roles["object"]]
+            if name == "obj_sphere":
+                rolling = [(g, s) for g in geoms for s in (*supports, *receptacles)]
+        grasp = [(f, g, 1.5) for f in FINGERS for g in m.roles["object"]]
+        pairs += grasp
     xml = f"""<mujoco model="kitchen">
   {panda.MJX_SCENE_SETTINGS}
   <worldbody>
 {m.xml()}
   </worldbody>
-  {contact_pairs(pairs)}
+  {contact_pairs(pairs, frozenset((a, b) for a, b, _ in grasp), frozenset(rolling))}
   {panda.panda_actuators_xml()}
 </mujoco>"""
     return KitchenSpec(xml=xml, surface=dict(m.surface), roles={k: list(v) for k, v in m.roles.items()}, layout=layout)

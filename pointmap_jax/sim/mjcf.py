@@ -82,10 +82,34 @@ class Mjcf:
         return "\n".join(self.lines)
 
 
-def contact_pairs(pairs: list[tuple[str, str, float]]) -> str:
-    """`<contact>` with one condim-3 `<pair>` per (geom1, geom2, sliding friction)."""
-    body = "\n".join(
-        f'<pair geom1="{a}" geom2="{b}" condim="3" friction="{fmt((mu, mu, 0.005, 0.0001, 0.0001))}"/>'
-        for a, b, mu in pairs
-    )
+# Fingertip-object pairs: stiffer and harder than MuJoCo's defaults (0.02 s, 0.9-0.95), so a pinched object
+# sinks < 1 mm into the pads instead of centimetres, and condim 4 (torsional friction) so a capsule held across
+# its middle does not pivot out of the fingers.
+GRASP_SOLREF = (0.004, 1.0)
+GRASP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+GRASP_TORSION_M = 0.01
+# Sphere-surface pairs: condim 6 with rolling friction, or a released sphere rolls off a plate for ever.
+ROLLING_M = 0.005
+
+
+def contact_pairs(
+    pairs: list[tuple[str, str, float]],
+    grasp: frozenset[tuple[str, str]] = frozenset(),
+    rolling: frozenset[tuple[str, str]] = frozenset(),
+) -> str:
+    """`<contact>` with one condim-3 `<pair>` per (geom1, geom2, sliding friction); pairs in `grasp` (finger
+    pads x graspable objects) get condim 4 and the GRASP_* contact parameters, pairs in `rolling` condim 6."""
+
+    def pair(a, b, mu):
+        if (a, b) in rolling:
+            return f'<pair geom1="{a}" geom2="{b}" condim="6" friction="{fmt((mu, mu, 0.005, ROLLING_M, ROLLING_M))}"/>'
+        if (a, b) in grasp:
+            friction = fmt((mu, mu, GRASP_TORSION_M, 0.0001, 0.0001))
+            return (
+                f'<pair geom1="{a}" geom2="{b}" condim="4" friction="{friction}"'
+                f' solref="{fmt(GRASP_SOLREF)}" solimp="{fmt(GRASP_SOLIMP)}"/>'
+            )
+        return f'<pair geom1="{a}" geom2="{b}" condim="3" friction="{fmt((mu, mu, 0.005, 0.0001, 0.0001))}"/>'
+
+    body = "\n".join(pair(a, b, mu) for a, b, mu in pairs)
     return f"<contact>\n{body}\n</contact>"

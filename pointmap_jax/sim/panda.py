@@ -7,7 +7,8 @@ RotX(alpha) TransX(a) RotZ(q_i) TransZ(d)), joint limits from Franka's datasheet
 fingertips boxes, so the model renders with the project's ray caster and collides cheaply in MJX.
 Stiff, near-critically damped joint position servos (kp 30000 N m/rad, kv 550 N m s/rad) with gravity
 compensation drive the 7 joints, so a 20 Hz EE-delta controller settles within its 50 ms step (Menagerie's
-softer gains lag ~4 mm behind a 2 cm step); a position actuator drives the coupled finger pair.
+softer gains lag ~4 mm behind a 2 cm step); a soft position servo drives the coupled finger pair (see
+GRIPPER_CTRL_RANGE).
 
 Menagerie's `mjx_panda.xml` (mesh visuals) is not wired into the kitchen yet: the ray caster renders
 primitives only.
@@ -38,6 +39,10 @@ JOINT_LIMITS = (
 )
 HOME_QPOS = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 FINGER_RANGE = (0.0, 0.04)
+# The finger servo: soft (a servo of kp 2000 squeezed up to 80 N and drove the pads centimetres into light
+# objects through the soft finger coupling).
+GRIPPER_KP, GRIPPER_KV = 300, 10
+GRIPPER_CTRL_RANGE = FINGER_RANGE
 KP = (30000, 30000, 30000, 30000, 30000, 30000, 30000)
 KV = (550, 550, 550, 550, 550, 550, 550)
 # Capsule from the joint frame towards the next joint: (fromto endpoints in the link frame, radius).
@@ -128,9 +133,21 @@ def panda_actuators_xml(prefix: str = "panda_") -> str:
         for i, ((lo, hi), kp, kv) in enumerate(zip(JOINT_LIMITS, KP, KV, strict=True))
     ]
     acts.append(
-        _tag("position", name=f"{prefix}gripper", joint=f"{prefix}finger_left", kp=2000, kv=60, ctrlrange=FINGER_RANGE)
+        _tag(
+            "position",
+            name=f"{prefix}gripper",
+            joint=f"{prefix}finger_left",
+            kp=GRIPPER_KP,
+            kv=GRIPPER_KV,
+            ctrlrange=GRIPPER_CTRL_RANGE,
+        )
     )
-    coupling = _tag("joint", joint1=f"{prefix}finger_left", joint2=f"{prefix}finger_right", polycoef=(0, 1, 0, 0, 0))
+    # A stiff coupling (0.005 s): with MuJoCo's default 0.02 s the squeezed right finger gave way and the pair
+    # pushed a held object sideways.
+    coupling = _tag(
+        "joint", joint1=f"{prefix}finger_left", joint2=f"{prefix}finger_right", polycoef=(0, 1, 0, 0, 0),
+        solref=(0.005, 1),
+    )  # fmt: skip
     return "<actuator>\n" + "\n".join(acts) + "\n</actuator>\n<equality>" + coupling + "</equality>"
 
 

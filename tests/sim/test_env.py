@@ -14,9 +14,11 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
+from pointmap_jax.sim.experts import ExpertState, expert_action
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
+from pointmap_jax.sim.tasks import placement as pl
 
 SIZE = 48
 HALF_PI = math.pi / 2
@@ -283,3 +285,44 @@ def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
     both = (ids >= 0) & (ref_ids >= 0) & (ids == ref_ids)
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
+def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
+    """The top-down grasp of the pick-and-place experts holds a box, a sphere and a capsule: closed on the object
+    at rest, the fingers stop at its width (no deep pad penetration), and after the lift the object has risen
+    with the hand and still sits between the pads. Guards the grasp physics: stiff pad contacts, the gripper's
+    squeeze force and the controller's smooth joint-target ramp (a step change jerked objects out)."""
+    env = objects_env
+    reset, step, _, _ = objects_fns
+    h = env.handles
+    index = env.tasks.index("PnPCounterToSink")
+    act = jax.jit(lambda s, e: expert_action(env, s, e))
+    states = (reset(jax.random.key(seed), index) for seed in range(1000))
+    by_category = {}
+    for state in states:  # the first episode of each wanted category (the init samples it from the key)
+        name = objects.CATEGORIES[int(state.variant)].name
+        if name in ("tofu", "orange", "carrot"):
+            by_category.setdefault(name, state)
+        if len(by_category) == 3:
+            break
+    for category, state in by_category.items():
+        variant, expert = int(state.variant), ExpertState.init()
+        start = np.asarray(_target(env, state))
+        finger_at_close = None
+        for _ in range(90):
+            action, expert = act(state, expert)
+            state = step(state, action)
+            if int(expert.phase) == 3 and finger_at_close is None:  # the grasp closed, the lift begins
+                finger_at_close = float(state.data.qpos[h["qpos"]["finger"]])
+            if int(expert.phase) >= 4:
+                break
+        size = h["category_sizes"][variant]  # this env's instance split
+        width = size[1] if objects.CATEGORIES[variant].proxy == "box" else size[0]
+        assert finger_at_close == pytest.approx(width, abs=0.002), f"{category}: pads closed to {finger_at_close}"
+        obj, ee = np.asarray(_target(env, state)), np.asarray(state.data.site_xpos[h["ee_site"]])
+        assert obj[2] - start[2] > 0.08, f"{category} was not lifted ({start} -> {obj})"
+        assert np.linalg.norm(obj - ee) < 0.02, f"{category} is not between the pads ({obj} vs TCP {ee})"
+
+
+def _target(env, state):
+    return pl.target_pos(env.handles, state.data, state.variant)

@@ -30,6 +30,7 @@ from pointmap_jax.sim.tasks import placement as pl
 TOP = fx.COUNTER_TOP_M
 SHELL_FLOOR_Z = fx.UPPER_BOTTOM_M + 0.02  # top of a cabinet's / the microwave's bottom panel
 PAN_THRESHOLD_M = 0.07
+PAN_FLOOR_Z = TOP + 0.015 + 0.01 + 0.002  # top of the pan's floor on a burner
 
 
 def _instructions(template: str) -> tuple[str, ...]:
@@ -206,8 +207,7 @@ def _stove_to_counter_init(key, h, qpos):
     k = jax.random.split(key, 5)
     variant = _category(k[0])
     qpos, burner = _pan_on_burner(qpos, h, k[1])
-    pan_floor = TOP + 0.015 + 0.01 + 0.002
-    qpos = pl.place_target(qpos, h, variant, burner[:2], pan_floor, pl.sample_yaw(k[2]))
+    qpos = pl.place_target(qpos, h, variant, burner[:2], PAN_FLOOR_Z, pl.sample_yaw(k[2]))
     plate = _beside_cooktop(k[3], h)
     return pl.place(qpos, h, "plate", jnp.concatenate([plate, jnp.asarray([TOP + 0.008])])), variant, no_flags()
 
