@@ -39,10 +39,11 @@ JOINT_LIMITS = (
 )
 HOME_QPOS = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 FINGER_RANGE = (0.0, 0.04)
-# The finger servo: soft (a servo of kp 2000 squeezed up to 80 N and drove the pads centimetres into light
-# objects through the soft finger coupling).
+# The finger servo: "closed" targets 3 cm past the joint's 0 stop, so the squeeze is 300 N/m x (width/2 + 0.03 m),
+# 12-21 N for every graspable width (a knob bar as much as a bread loaf); a stiffer servo aimed at 0 squeezed
+# up to 80 N and drove the pads centimetres into light objects through the soft finger coupling.
 GRIPPER_KP, GRIPPER_KV = 300, 10
-GRIPPER_CTRL_RANGE = FINGER_RANGE
+GRIPPER_CTRL_RANGE = (-0.03, 0.04)
 KP = (30000, 30000, 30000, 30000, 30000, 30000, 30000)
 KV = (550, 550, 550, 550, 550, 550, 550)
 # Capsule from the joint frame towards the next joint: (fromto endpoints in the link frame, radius).
