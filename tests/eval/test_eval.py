@@ -5,7 +5,6 @@ evaluated through the serving transforms."""
 import json
 
 import imageio_ffmpeg
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -49,8 +48,9 @@ def _check_video(episodes):
         frames = [np.frombuffer(f, np.uint8).reshape(64, 96, 3) for f in reader]
         assert meta["size"] == (96, 64) and len(frames) == ep["steps"] + 1
         key = rollout.episode_keys(0, rollout.TASK_ORDER.index(ep["task"]), 1)
-        state = jax.vmap(env.reset)(key, jnp.asarray([env.tasks.index(ep["task"])]))
-        obs = jax.vmap(env.observe)(state)
+        # The evaluation's own compiled programs (cached per env): eager MJX here costs more than the rollout.
+        state = rollout._batched_reset(env)(key, jnp.asarray([env.tasks.index(ep["task"])]))
+        obs = rollout._batched_observe(env)(state)
         top = np.concatenate([np.asarray(obs["images"][c][0]) for c in env.cameras], axis=1)
         assert np.abs(frames[0][:32].astype(float) - top).mean() < 12
         assert frames[0][32:].max() > 0  # the pointmap row is drawn
