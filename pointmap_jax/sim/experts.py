@@ -284,7 +284,10 @@ def _close_double(h, data, variant):
 
 
 # -- pick and place --------------------------------------------------------------------------------------------
-GRASP_BELOW_CENTRE_M = 0.004  # the TCP this far below the object's centre: the finger pads span the centre
+# The TCP this far below the object's centre puts the object's widest section at the middle of the 4 cm pads
+# (they reach 5 mm below the TCP): a sphere pinched near the pads' lower edge slipped below it and was squeezed
+# out downwards.
+GRASP_BELOW_CENTRE_M = 0.012
 RELEASE_GAP_M = 0.012  # the object's bottom this far above its destination's top face when the fingers open
 CARRY_CLEARANCE_M = 0.12  # the object's bottom this far above both supports while it is carried
 CARRY_SPEED = 0.35  # of the action's full step (0.05 m): faster carries shake spheres out of the flat pads

@@ -321,7 +321,29 @@ def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
         assert finger_at_close == pytest.approx(width, abs=0.002), f"{category}: pads closed to {finger_at_close}"
         obj, ee = np.asarray(_target(env, state)), np.asarray(state.data.site_xpos[h["ee_site"]])
         assert obj[2] - start[2] > 0.08, f"{category} was not lifted ({start} -> {obj})"
-        assert np.linalg.norm(obj - ee) < 0.02, f"{category} is not between the pads ({obj} vs TCP {ee})"
+        assert np.linalg.norm(obj - ee) < 0.025, f"{category} is not between the pads ({obj} vs TCP {ee})"
+
+
+def test_a_rolled_sphere_on_the_plate_still_counts(objects_env, objects_fns):
+    """A sphere resting on the plate is on it whatever its orientation: its rotated bounding cube (up to sqrt(3) r
+    below its lowest point) must not make the "in receptacle" check fail."""
+    env = objects_env
+    reset, _, success, forward = objects_fns
+    index = env.tasks.index("PnPStoveToCounter")
+    state = next(
+        s
+        for s in (reset(jax.random.key(seed), index) for seed in range(200))
+        if objects.CATEGORIES[int(s.variant)].proxy == "sphere"
+    )
+    radius = float(env.handles["category_sizes"][int(state.variant)][0])
+    plate = np.asarray(state.data.xpos[env.handles["bodies"]["plate"]])
+    qpos = _free_pos(env, state.data.qpos, "obj_sphere", (plate[0], plate[1], plate[2] + 0.006 + radius + 0.001))
+    adr = env.handles["free_qpos"]["obj_sphere"]
+    for angle in (0.0, 0.8):  # upright, then rolled 46 degrees about an oblique axis
+        axis = np.asarray([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+        quat = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+        solved = forward(state, qpos.at[adr + 3 : adr + 7].set(jnp.asarray(quat, jnp.float32)))
+        assert bool(success(solved)), f"sphere rolled by {angle} rad not counted as on the plate"
 
 
 def _target(env, state):

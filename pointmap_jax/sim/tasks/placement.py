@@ -71,17 +71,18 @@ def _geom_corners(data, geom, local_half: jax.Array) -> jax.Array:
 
 
 def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
-    """World corners of the active proxy's bounding box (capsules: radius across, radius + half-length along z)."""
+    """World corners [8, 3] of the active proxy's bounding box (capsules: radius across, radius + half-length along
+    z); a sphere's box is world-aligned."""
     size = jnp.asarray(h["category_sizes"])[category]
     proxy = jnp.asarray(h["category_proxy"])[category]
-    half = jnp.where(
-        proxy == PROXIES.index("box"),
-        size,
-        jnp.where(
-            proxy == PROXIES.index("sphere"), jnp.full(3, size[0]), jnp.stack([size[0], size[0], size[0] + size[1]])
-        ),
-    )
-    return _geom_corners(data, target_geom(h, category), half)
+    half = jnp.where(proxy == PROXIES.index("box"), size, jnp.stack([size[0], size[0], size[0] + size[1]]))
+    geom = target_geom(h, category)
+    corners = _geom_corners(data, geom, half)
+    # A sphere's extent does not turn with it: a rolled sphere's rotated bounding cube would reach up to
+    # sqrt(3) r below its lowest point and fail "resting on" checks it physically meets.
+    signs = jnp.asarray([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32)
+    upright = data.geom_xpos[geom] + signs * size[0]
+    return jnp.where(proxy == PROXIES.index("sphere"), upright, corners)
 
 
 def body_pos(h: dict, data, body: str) -> jax.Array:
