@@ -8,6 +8,9 @@ step budget runs out; after the last waypoint it holds. The hand keeps the reset
 closing along world y) or, for waypoints built with `forward=True`, points its fingers at the fixtures (+x);
 either is turned by the waypoint's yaw.
 
+Pick-and-place experts grasp top-down across the object's narrow side, carry it clear of both supports and
+release it just above its destination (`_pick_and_place`).
+
 `EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, expert)`
 returns (action, next ExpertState) for one env (vmap over a batch). Tasks without an expert are listed by
 `missing_experts()`.
@@ -330,14 +333,9 @@ def _pick_and_place(h, data, variant, source_top, dest_xy, dest_top, retreat=(-0
     )
 
 
-def _support_top(h, data, geom_name):
-    geom = h["support_geoms"][geom_name]
-    return data.geom_xpos[geom][2] + h["geom_size"][geom][2]
-
-
 def _receptacle(h, data, name):
     """(xy, top z of its floor) of the plate or the pan, where it is now."""
-    return pl.body_pos(h, data, name)[:2], _support_top(h, data, f"{name}_base")
+    return pl.body_pos(h, data, name)[:2], pl.support_top(h, data, f"{name}_base")
 
 
 @register("PnPCounterToSink")

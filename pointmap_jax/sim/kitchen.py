@@ -132,14 +132,14 @@ def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False)
                 pairs += [(g, r, 1.0) for g in geoms for r in receptacles]
             if name == "obj_sphere":
                 rolling = [(g, s) for g in geoms for s in (*supports, *receptacles)]
-        grasp = [(f, g, 1.5) for f in FINGERS for g in m.roles["object"]]
-        pairs += grasp
+        grasp = [(f, g) for f in FINGERS for g in m.roles["object"]]
+        pairs += [(f, g, 1.5) for f, g in grasp]
     xml = f"""<mujoco model="kitchen">
   {panda.MJX_SCENE_SETTINGS}
   <worldbody>
 {m.xml()}
   </worldbody>
-  {contact_pairs(pairs, frozenset((a, b) for a, b, _ in grasp), frozenset(rolling))}
+  {contact_pairs(pairs, frozenset(grasp), frozenset(rolling))}
   {panda.panda_actuators_xml()}
 </mujoco>"""
     return KitchenSpec(xml=xml, surface=dict(m.surface), roles={k: list(v) for k, v in m.roles.items()}, layout=layout)

@@ -63,11 +63,13 @@ def target_geom(h: dict, category: jax.Array) -> jax.Array:
     return jnp.asarray(h["proxy_geoms"])[jnp.asarray(h["category_proxy"])[category]]
 
 
-def _geom_corners(data, geom, local_half: jax.Array) -> jax.Array:
-    """[8, 3] world corners of a geom's local bounding box."""
-    signs = jnp.asarray([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32)
-    rot = data.geom_xmat[geom].reshape(3, 3)
-    return data.geom_xpos[geom] + (signs * local_half) @ rot.T
+_CORNER_SIGNS = tuple((sx, sy, sz) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1))
+
+
+def _geom_corners(data, geom, local_half: jax.Array, aligned: jax.Array | bool = False) -> jax.Array:
+    """[8, 3] world corners of a geom's local bounding box (`aligned`: of the world-aligned box instead)."""
+    rot = jnp.where(aligned, jnp.eye(3), data.geom_xmat[geom].reshape(3, 3))
+    return data.geom_xpos[geom] + (jnp.asarray(_CORNER_SIGNS, jnp.float32) * local_half) @ rot.T
 
 
 def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
@@ -76,13 +78,9 @@ def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
     size = jnp.asarray(h["category_sizes"])[category]
     proxy = jnp.asarray(h["category_proxy"])[category]
     half = jnp.where(proxy == PROXIES.index("box"), size, jnp.stack([size[0], size[0], size[0] + size[1]]))
-    geom = target_geom(h, category)
-    corners = _geom_corners(data, geom, half)
     # A sphere's extent does not turn with it: a rolled sphere's rotated bounding cube would reach up to
     # sqrt(3) r below its lowest point and fail "resting on" checks it physically meets.
-    signs = jnp.asarray([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32)
-    upright = data.geom_xpos[geom] + signs * size[0]
-    return jnp.where(proxy == PROXIES.index("sphere"), upright, corners)
+    return _geom_corners(data, target_geom(h, category), half, aligned=proxy == PROXIES.index("sphere"))
 
 
 def body_pos(h: dict, data, body: str) -> jax.Array:
@@ -103,6 +101,12 @@ def interior(h: dict, name: str) -> tuple[jax.Array, jax.Array]:
     return jnp.asarray(h["site_pos"][f"{name}_interior_lo"]), jnp.asarray(h["site_pos"][f"{name}_interior_hi"])
 
 
+def support_top(h: dict, data, name: str) -> jax.Array:
+    """World z of a support geom's top face (a fixture's, or a plate's / pan's `<name>_base`), where it is now."""
+    geom = h["support_geoms"][name]
+    return data.geom_xpos[geom][2] + h["geom_size"][geom][2]
+
+
 def resting_on(h: dict, data, corners: jax.Array, origin: jax.Array, supports: tuple[str, ...]) -> jax.Array:
     """The object's lowest point within CONTACT_GAP_M of any support's top face, its origin over that face."""
     bottom = jnp.min(corners[:, 2])
@@ -111,14 +115,13 @@ def resting_on(h: dict, data, corners: jax.Array, origin: jax.Array, supports: t
         geom = h["support_geoms"][name]
         centre, half = data.geom_xpos[geom], jnp.asarray(h["geom_size"][geom])
         over = jnp.all(jnp.abs(origin[:2] - centre[:2]) <= half[:2])
-        hits.append(over & (jnp.abs(bottom - (centre[2] + half[2])) <= CONTACT_GAP_M))
+        hits.append(over & (jnp.abs(bottom - support_top(h, data, name)) <= CONTACT_GAP_M))
     return jnp.any(jnp.stack(hits))
 
 
 def in_receptacle(h: dict, data, corners, origin, receptacle: str, threshold: float) -> jax.Array:
     """On the receptacle's floor (within CONTACT_GAP_M above it, up to its rim) and xy within `threshold`."""
-    floor = h["support_geoms"][f"{receptacle}_base"]
-    top = data.geom_xpos[floor][2] + h["geom_size"][floor][2]
+    top = support_top(h, data, f"{receptacle}_base")
     bottom = jnp.min(corners[:, 2])
     near = jnp.linalg.norm(origin[:2] - body_pos(h, data, receptacle)[:2]) < threshold
     return near & (bottom >= top - CONTACT_GAP_M) & (bottom <= top + 2 * CONTACT_GAP_M)
