@@ -25,6 +25,8 @@ import pytest  # noqa: E402
 # Fixtures shared with the rest of the project (../shared next to the checkout; CI lays it out the same way).
 SHARED = pathlib.Path(os.environ.get("POINTMAP_SHARED", _REPO.parent / "shared"))
 OPENPI_FIXTURES = SHARED / "fixtures" / "openpi"
+# Menagerie's franka_emika_panda/ for the `panda="menagerie"` tests (read through the mujoco-menagerie package).
+os.environ.setdefault("MENAGERIE_ROOT", str(SHARED / "menagerie"))
 
 
 def _has_gpu() -> bool:
@@ -51,6 +53,17 @@ def openpi_fixtures() -> pathlib.Path:
             pytest.fail(message)  # CI always has ../shared: a missing fixture there is an error, not a skip
         pytest.skip(message)
     return OPENPI_FIXTURES
+
+
+@pytest.fixture(scope="session")
+def menagerie_root() -> pathlib.Path:
+    root = pathlib.Path(os.environ["MENAGERIE_ROOT"])
+    if not (root / "franka_emika_panda" / "mjx_panda.xml").is_file():
+        message = f"Menagerie's franka_emika_panda/ not found under MENAGERIE_ROOT={root}"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return root
 
 
 @pytest.fixture(scope="session")

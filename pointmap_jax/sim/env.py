@@ -273,10 +273,13 @@ def make_env(
     instances: str = "A",
     layout: KitchenLayout | None = None,
     controller: ControllerConfig | None = None,
+    panda: str = "primitive",
 ) -> KitchenEnv:
     """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
     `style`: "seen" palettes (training) or the two held-out "unseen" ones; `instances`: object instance split
-    "A" (training sizes) or "B" (held-out sizes)."""
+    "A" (training sizes) or "B" (held-out sizes); `panda`: "primitive" (default, no asset files) or
+    "menagerie" (Menagerie's `mjx_panda.xml` through the `mujoco-menagerie` package; set MENAGERIE_ROOT to a
+    local copy), rendered as convex hulls of its visual meshes."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -291,7 +294,7 @@ def make_env(
         raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}.")
     os.environ.setdefault("MUJOCO_GL", "egl")
     (family,) = families
-    spec = build_kitchen(layout, objects=family == "kitchen_objects")
+    spec = build_kitchen(layout, objects=family == "kitchen_objects", panda_model=panda)
     model = mujoco.MjModel.from_xml_string(spec.xml)
     width = max(len(TASKS[t].instructions) for t in names)
     anchors = np.zeros((len(names), width, 3), np.float32)

@@ -99,9 +99,24 @@ class KitchenSpec:
     layout: KitchenLayout
 
 
-def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False) -> KitchenSpec:
+PANDAS = ("primitive", "menagerie")
+
+
+def build_kitchen(
+    layout: KitchenLayout | None = None, *, objects: bool = False, panda_model: str = "primitive"
+) -> KitchenSpec:
     """The whole kitchen with the Panda on `robot_mount` (placed at the first anchor; episodes move it); with
-    `objects`, also the free objects of the pick-and-place and mug tasks and their contact pairs."""
+    `objects`, also the free objects of the pick-and-place and mug tasks and their contact pairs.
+    `panda_model`: "primitive" (Franka's kinematics with primitive geoms, no assets) or "menagerie"
+    (Menagerie's `mjx_panda.xml` with its meshes; `menagerie_panda.py`)."""
+    if panda_model not in PANDAS:
+        raise ValueError(f"panda must be one of {PANDAS}, got {panda_model!r}.")
+    if panda_model == "menagerie":
+        from pointmap_jax.sim.menagerie_panda import menagerie_panda_mjcf
+
+        robot = menagerie_panda_mjcf()
+    else:
+        robot = panda.primitive_panda_mjcf()
     layout = layout or KitchenLayout()
     m = Mjcf()
     m.raw('<light pos="0 0 3" dir="0 0 -1" directional="true"/>')
@@ -118,7 +133,7 @@ def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False)
     x, y = layout.anchor("drawer")
     m.body("robot_mount", (x, y, MOUNT_HEIGHT_M))
     m.box("pedestal", (-0.15, -0.15, -MOUNT_HEIGHT_M), (0.15, 0.15, 0.0), "appliance_dark")
-    m.raw(panda.panda_body_xml(contype=0, conaffinity=0, finger_contype=0, finger_conaffinity=0))
+    m.raw(robot.body)
     m.end()
     pairs = [(f, g, 1.5) for f in FINGERS for g in m.roles["interactive"]]
     grasp, rolling = [], []
@@ -136,11 +151,13 @@ def build_kitchen(layout: KitchenLayout | None = None, *, objects: bool = False)
         pairs += [(f, g, 1.5) for f, g in grasp]
     xml = f"""<mujoco model="kitchen">
   {panda.MJX_SCENE_SETTINGS}
+  <default>{robot.defaults}</default>
+  <asset>{robot.assets}</asset>
   <worldbody>
 {m.xml()}
   </worldbody>
   {contact_pairs(pairs, frozenset(grasp), frozenset(rolling))}
-  {panda.panda_actuators_xml()}
+  {robot.actuators}
 </mujoco>"""
     return KitchenSpec(xml=xml, surface=dict(m.surface), roles={k: list(v) for k, v in m.roles.items()}, layout=layout)
 

@@ -10,10 +10,11 @@ compensation drive the 7 joints, so a 20 Hz EE-delta controller settles within i
 softer gains lag ~4 mm behind a 2 cm step); a soft position servo drives the coupled finger pair (see
 GRIPPER_CTRL_RANGE).
 
-Menagerie's `mjx_panda.xml` (mesh visuals) is not wired into the kitchen yet: the ray caster renders
-primitives only.
+Menagerie's `mjx_panda.xml` (mesh visuals, Menagerie's gains) is the alternative (`menagerie_panda.py`); both
+give the kitchen a `RobotMjcf` with the same element names.
 """
 
+import dataclasses
 import math
 
 # (a, d, alpha) per joint, metres / radians (Franka "Robot and interface specifications").
@@ -46,6 +47,8 @@ GRIPPER_KP, GRIPPER_KV = 300, 10
 GRIPPER_CTRL_RANGE = (-0.03, 0.04)
 KP = (30000, 30000, 30000, 30000, 30000, 30000, 30000)
 KV = (550, 550, 550, 550, 550, 550, 550)
+# The wrist camera on the hand body: behind the fingers, looking along the approach axis.
+WRIST_CAMERA = {"pos": (0.05, 0, 0.03), "quat": (0, 0.7071068, 0.7071068, 0), "fovy": 75}
 # Capsule from the joint frame towards the next joint: (fromto endpoints in the link frame, radius).
 _LINK_GEOMS = (
     ((0, 0, -0.15), (0, 0, 0.05), 0.06),
@@ -66,6 +69,30 @@ def _tag(element: str, close: bool = True, **attrs) -> str:
 
 def _quat_rotx(alpha: float) -> tuple[float, ...]:
     return (round(math.cos(alpha / 2), 9), round(math.sin(alpha / 2), 9), 0, 0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotMjcf:
+    """MJCF fragments of a robot for a scene: `<default>` and `<asset>` children, the body tree (link0 first,
+    to nest in the caller's mount body) and the `<actuator>` / `<equality>` sections. Element names follow
+    the primitive Panda's (`panda_joint1..7`, `panda_act1..7`, `panda_gripper`, `panda_finger_left/right`,
+    `panda_ee`, `panda_wrist`, `panda_left/right_fingertip`)."""
+
+    defaults: str
+    assets: str
+    body: str
+    actuators: str
+
+
+def primitive_panda_mjcf() -> RobotMjcf:
+    """The primitive Panda for the kitchen: no defaults or assets, no collision bits (the kitchen collides
+    through explicit fingertip pairs)."""
+    return RobotMjcf(
+        defaults="",
+        assets="",
+        body=panda_body_xml(contype=0, conaffinity=0, finger_contype=0, finger_conaffinity=0),
+        actuators=panda_actuators_xml(),
+    )
 
 
 def panda_body_xml(
@@ -102,7 +129,7 @@ def panda_body_xml(
         _tag("inertial", pos=(0, 0, 0.03), mass=0.7, diaginertia=(0.002, 0.002, 0.002)),
         _tag("geom", type="box", size=(0.03, 0.1, 0.03), pos=(0, 0, 0.03), rgba=rgba, **collide),
         _tag("site", name=f"{prefix}ee", pos=(0, 0, TCP_OFFSET), size=0.005),
-        _tag("camera", name=f"{prefix}wrist", pos=(0.05, 0, 0.03), quat=(0, 0.7071068, 0.7071068, 0), fovy=75),
+        _tag("camera", name=f"{prefix}wrist", **WRIST_CAMERA),
     ]
     for side, sign in (("left", 1), ("right", -1)):
         lines += [

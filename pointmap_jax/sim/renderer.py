@@ -1,7 +1,10 @@
-"""Batched pure-JAX ray caster for MuJoCo scenes built from primitives: RGB, metric z-depth, geom ids.
+"""Batched pure-JAX ray caster for MuJoCo scenes: RGB, metric z-depth, geom ids.
 
 Supports planes, spheres, ellipsoids, boxes, cylinders and capsules (the geom types the kitchen scenes
-render). Geoms are grouped by type once per compiled model (`RenderScene.from_model`), so every ray is
+render) exactly, and meshes as convex half-space sets: each mesh is traced as its convex hull (exact for a
+convex mesh, the hull of a non-convex one such as Menagerie's Panda visuals), reduced to at most
+`max_mesh_planes` face planes (its largest faces plus its bounding box, so the set stays bounded and contains
+the mesh). Geoms are grouped by type once per compiled model (`RenderScene.from_model`), so every ray is
 tested only against the formula of each geom's own type; pixels are traced in tiles (`lax.map`) to bound
 memory, and any leading batch/camera axes are vmapped. It renders arbitrary camera poses of a given state
 (viewpoint augmentation) and matches MuJoCo's own OpenGL renderer on depth and segmentation (tests).
@@ -18,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from scipy.spatial import ConvexHull
 
 _INF = jnp.inf
 _SUPPORTED = {
@@ -27,7 +31,33 @@ _SUPPORTED = {
     mujoco.mjtGeom.mjGEOM_BOX: "box",
     mujoco.mjtGeom.mjGEOM_CYLINDER: "cylinder",
     mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule",
+    mujoco.mjtGeom.mjGEOM_MESH: "mesh",
 }
+MAX_MESH_PLANES = 24
+
+
+def hull_planes(vertices: np.ndarray, max_planes: int = MAX_MESH_PLANES) -> np.ndarray:
+    """[P, 4] half-spaces (n, h) with n . x <= h, n unit, of the convex hull of `vertices` [V, 3] (the geom's
+    frame, metres). Coplanar hull triangles merge into one plane. A hull with more than `max_planes` faces keeps
+    its largest faces plus the 6 planes of its axis-aligned bounding box: a convex superset of the hull,
+    bounded whatever faces are dropped, with its largest surfaces exact. Padded to `max_planes` by repeating
+    the first plane (a repeated half-space changes nothing)."""
+    if max_planes < 6:
+        raise ValueError(f"max_planes must be >= 6 (the bounding box), got {max_planes}.")
+    hull = ConvexHull(np.asarray(vertices, np.float64))
+    planes: dict[tuple, list] = {}  # rounded plane -> [exact plane, area]
+    for (a, b, c), eq in zip(hull.points[hull.simplices], hull.equations, strict=True):
+        plane = np.array([*eq[:3], -eq[3]])
+        entry = planes.setdefault(tuple(np.round(plane, 6)), [plane, 0.0])
+        entry[1] += 0.5 * np.linalg.norm(np.cross(b - a, c - a))
+    faces = [p for p, _ in sorted(planes.values(), key=lambda e: -e[1])]
+    if len(faces) > max_planes:
+        lo, hi = hull.points.min(0), hull.points.max(0)
+        eye = np.eye(3)
+        box = [np.array([*eye[i], hi[i]]) for i in range(3)] + [np.array([*-eye[i], -lo[i]]) for i in range(3)]
+        faces = faces[: max_planes - 6] + box
+    faces += [faces[0]] * (max_planes - len(faces))
+    return np.asarray(faces, np.float32)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: usable as a static jit argument
@@ -35,13 +65,16 @@ class RenderScene:
     """Static render data of a compiled model: for each primitive type, the ids and sizes of its visible geoms,
     plus per-geom colours and the headlight."""
 
-    groups: tuple[tuple[str, np.ndarray, np.ndarray], ...]  # (type name, geom ids [n], sizes [n, 3])
+    # (type name, geom ids [n], sizes [n, 3]; for meshes hull half-spaces [n, P, 4], see `hull_planes`)
+    groups: tuple[tuple[str, np.ndarray, np.ndarray], ...]
     rgba: np.ndarray  # [ngeom, 4]
     headlight_ambient: float
     headlight_diffuse: float
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, geom_groups: tuple[int, ...] = (0, 1, 2)) -> "RenderScene":
+    def from_model(
+        cls, model: mujoco.MjModel, geom_groups: tuple[int, ...] = (0, 1, 2), max_mesh_planes: int = MAX_MESH_PLANES
+    ) -> "RenderScene":
         """Visible geoms: in `geom_groups` (MuJoCo's default visible groups) with alpha > 0."""
         rgba = np.array(model.geom_rgba, np.float32)
         with_material = model.geom_matid >= 0
@@ -50,12 +83,23 @@ class RenderScene:
         unsupported = sorted({int(t) for t in model.geom_type[visible] if int(t) not in _SUPPORTED})
         if unsupported:
             names = [mujoco.mjtGeom(t).name for t in unsupported]
-            raise ValueError(f"renderer: visible geoms of unsupported types {names}; use primitives or hide them.")
+            raise ValueError(
+                f"renderer: visible geoms of unsupported types {names}; use primitives or meshes, or hide them."
+            )
         groups = []
         for gtype, name in _SUPPORTED.items():
             ids = np.flatnonzero(visible & (model.geom_type == gtype))
-            if ids.size:
-                groups.append((name, ids.astype(np.int32), np.asarray(model.geom_size[ids], np.float32)))
+            if not ids.size:
+                continue
+            if name == "mesh":
+                # mesh_vert is in the mesh's frame, which the compiler made the geom's frame
+                adr, num = model.mesh_vertadr[model.geom_dataid[ids]], model.mesh_vertnum[model.geom_dataid[ids]]
+                params = np.stack(
+                    [hull_planes(model.mesh_vert[a : a + n], max_mesh_planes) for a, n in zip(adr, num, strict=True)]
+                )
+            else:
+                params = np.asarray(model.geom_size[ids], np.float32)
+            groups.append((name, ids.astype(np.int32), params))
         return cls(
             groups=tuple(groups),
             rgba=rgba,
@@ -151,9 +195,26 @@ def _capsule(o, d, size):
     return t, p - axis_point
 
 
+def _convex(o, d, planes):
+    """The intersection of half-spaces n . x <= h (planes [P, 4]): the ray enters through the last plane it
+    crosses inwards and leaves through the first it crosses outwards."""
+    normals, offsets = planes[:, :3], planes[:, 3]
+    nd = d @ normals.T  # [N, P]
+    gap = offsets - o @ normals.T  # [P], >= 0 where the origin is inside that half-space
+    safe = jnp.where(jnp.abs(nd) > 1e-12, nd, 1e-12)
+    t_p = gap / safe
+    t_near = jnp.max(jnp.where(nd < -1e-12, t_p, -_INF), -1)
+    t_far = jnp.min(jnp.where(nd > 1e-12, t_p, _INF), -1)
+    parallel_outside = jnp.any((jnp.abs(nd) <= 1e-12) & (gap < 0), -1)
+    ok = (t_near <= t_far) & (t_far > 0) & ~parallel_outside
+    t = jnp.where(ok, jnp.where(t_near > 0, t_near, t_far), _INF)
+    entry = jnp.argmax(jnp.where(nd < -1e-12, t_p, -_INF), -1)
+    return t, normals[entry]
+
+
 _INTERSECT = {
     "plane": _plane, "sphere": _sphere, "ellipsoid": _ellipsoid, "box": _box,
-    "cylinder": _cylinder, "capsule": _capsule,
+    "cylinder": _cylinder, "capsule": _capsule, "mesh": _convex,
 }  # fmt: skip
 
 
@@ -171,7 +232,7 @@ def _trace(scene: RenderScene, geom_xpos, geom_xmat, origin, dirs, geom_size=Non
     best_id = jnp.full(dirs.shape[:1], -1, jnp.int32)
     best_n = jnp.zeros_like(dirs)
     for name, ids, sizes in scene.groups:
-        sizes = sizes if geom_size is None else geom_size[ids]
+        sizes = sizes if geom_size is None or name == "mesh" else geom_size[ids]
         pos, rot = geom_xpos[ids], geom_xmat[ids]  # [n, 3], [n, 3, 3]
         o_local = jnp.einsum("nji,nj->ni", rot, origin[None] - pos)  # R^T (o - p)
         d_local = jnp.einsum("nji,rj->rni", rot, dirs)  # [N, n, 3]
@@ -204,8 +265,8 @@ def render(
 
     geom_xpos [ngeom, 3], geom_xmat [ngeom, 3, 3] or [ngeom, 9] (mjData / mjx.Data); cam_pos [3] and cam_rot
     [3, 3] (MuJoCo camera axes in the world); `rgba` [ngeom, 4] and `geom_size` [ngeom, 3] override the
-    model's colours and sizes (per-episode palettes and object sizes; visibility and geom types stay the
-    compiled scene's). Vmap over envs and cameras for batches.
+    model's colours and sizes (per-episode palettes and object sizes; visibility, geom types and mesh shapes
+    stay the compiled scene's). Vmap over envs and cameras for batches.
     """
     geom_xpos = jnp.asarray(geom_xpos, jnp.float32)
     geom_xmat = jnp.asarray(geom_xmat, jnp.float32).reshape(-1, 3, 3)
