@@ -9,7 +9,8 @@ closing along world y) or, for waypoints built with `forward=True`, points its f
 either is turned by the waypoint's yaw.
 
 Pick-and-place experts grasp top-down across the object's narrow side, carry it clear of both supports and
-release it just above its destination (`_pick_and_place`).
+release it just above its destination (`_pick_and_place`). Door-opening experts hook the handle bar with one
+open finger's pad and pull it along the hinge arc (`_pull_open`).
 
 `EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, expert)`
 returns (action, next ExpertState) for one env (vmap over a batch). Tasks without an expert are listed by
@@ -270,6 +271,81 @@ def _door_hinges(h):
         "double_r": ((x, layout.double_cabinet_y - half), half, 1.0, fx.UPPER_BOTTOM_M),
         "double_l": ((x, layout.double_cabinet_y + half), half, -1.0, fx.UPPER_BOTTOM_M),
     }  # fmt: skip
+
+
+# The open-door experts hook the handle: the fingers (open) point along the door towards its hinge, one pad slid
+# into the gap between the handle bar and the door, and the hand pulls the bar along its arc with that pad's face.
+# Pulling across the pads (a grasp with the fingers pointing at the door) slid the bar out along them.
+# Each waypoint is the hook point with the door turned to the next angle; the hand yaws with the door.
+PULL_ANGLES_DEG = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 87.0)  # success at 81; the microwave stops at 90
+PULL_SPEED = 0.4
+HOOK_OUT_M = 0.02  # TCP this far out from the bar's centre (the door-side pad sits between bar and door)
+HOOK_PAST_M = 0.015  # and this far past it towards the hinge (the bar at the middle of the 4 cm pads)
+
+
+def _rot_z(angle):
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
+
+
+def _pull_open(h, data, door: str, hinge_xy, sign, bottom_z):
+    """Hook the handle of `door` (qpos handle name) and pull it open to PULL_ANGLES_DEG[-1]; then slide the pad
+    out along the bar and back away. sign: +1 right-hinged (opens with a positive angle), -1 left-hinged."""
+    body = {"single_door": "single_cabinet_door", "microwave_door": "microwave_door",
+            "double_door_r": "double_cabinet_door_r", "double_door_l": "double_cabinet_door_l"}[door]  # fmt: skip
+    handle = _site(h, data, f"{body}_handle_site")
+    angle = data.qpos[h["qpos"][door]]  # the door's rotation about world z (sign * openness * pi / 2)
+    hinge = jnp.asarray(hinge_xy, jnp.float32)
+    # In the closed door's frame (from the hinge): -x is out of the door, -sign * y towards the hinge.
+    hook = _rot_z(-angle) @ (handle[:2] - hinge) + _v(-HOOK_OUT_M, -sign * HOOK_PAST_M)
+
+    def point(deg, tol, budget, speed=1.0, back=0.0, out=0.0, z=None, hand_deg=None):
+        """An open-hand waypoint at the hook point with the door `deg` open, `back` m against the approach (away
+        from the hinge) and `out` m out of the door (at height `z`, default the handle's); the fingers point
+        along -sign * y turned with the door (or as with the door `hand_deg` open)."""
+        a = sign * jnp.deg2rad(deg)
+        xy = hinge + _rot_z(a) @ (hook + _v(-out, sign * back))
+        z = handle[2:] if z is None else _v(z)
+        yaw = sign * jnp.deg2rad(deg if hand_deg is None else hand_deg) - sign * math.pi / 2
+        return jnp.concatenate([xy, z]), OPEN, yaw, tol, budget, speed
+
+    end = PULL_ANGLES_DEG[-1]
+    return waypoints(
+        point(0.0, 0.02, 60, back=0.07, out=0.16),
+        point(0.0, 0.01, 30, back=0.07),
+        point(0.0, 0.006, 40, 0.3),
+        *[point(d, 0.015, 40, PULL_SPEED) for d in PULL_ANGLES_DEG],
+        point(end, 0.015, 30, back=0.06),  # the pad slides along the door past the bar's end
+        point(end, 0.02, 30, back=0.06, out=0.10),
+        # The hand is now on the open door's far side: back to the front of the cabinet under the door's bottom
+        # edge (crossing the door would push it shut).
+        point(end, 0.02, 30, back=0.06, out=0.10, z=bottom_z - 0.09),
+        point(0.0, 0.03, 40, back=0.07, out=0.16, z=bottom_z - 0.09, hand_deg=end),
+        forward=True,
+    )
+
+
+def _hinge_sign_bottom(door):
+    hinge_xy, _, sign, bottom_z = door
+    return hinge_xy, sign, bottom_z
+
+
+@register("OpenSingleDoor")
+def _open_single(h, data, variant):
+    doors = _door_hinges(h)
+    cabinet = _pull_open(h, data, "single_door", *_hinge_sign_bottom(doors["single"]))
+    microwave = _pull_open(h, data, "microwave_door", *_hinge_sign_bottom(doors["microwave"]))
+    return jax.tree.map(lambda a, b: jnp.where(variant == 0, a, b), cabinet, microwave)
+
+
+@register("OpenDoubleDoor")
+def _open_double(h, data, variant):
+    doors = _door_hinges(h)
+    # The left door first: the right door's hook approaches past its free edge, where the closed left door's
+    # handle is.
+    left = _pull_open(h, data, "double_door_l", *_hinge_sign_bottom(doors["double_l"]))
+    right = _pull_open(h, data, "double_door_r", *_hinge_sign_bottom(doors["double_r"]))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), left, right)
 
 
 @register("CloseSingleDoor")
