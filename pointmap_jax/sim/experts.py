@@ -251,7 +251,7 @@ def _push_closed(hinge_xy, door_width, sign, bottom_z):
         (jnp.concatenate([outer, _v(under_z)]), CLOSE, 0.0, 0.015, 40),
         (jnp.concatenate([outer, _v(push_z)]), CLOSE, 0.0, 0.015, 30),
     ]
-    for a in (80.0, 60.0, 40.0, 20.0, 5.0, -3.0):
+    for a in (80.0, 60.0, 40.0, 20.0, 8.0, 2.0):  # 2 deg: pushing a shut door jammed the wrist
         xy = _door_point(hinge_xy, radius, sign, deg(a), 0.025)
         points.append((jnp.concatenate([xy, _v(push_z)]), CLOSE, 0.0, 0.015, 40, 0.5))
     points.append((points[-1][0] + _v(-0.20, 0, 0), CLOSE, 0.0, 0.02, 40))
