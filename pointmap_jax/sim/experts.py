@@ -5,8 +5,8 @@ object positions, in the world frame): a fingertip position, a gripper command a
 moves the TCP towards the active waypoint (P-control, clipped to the action's +-0.05 m / +-0.5 rad per step;
 the base frame is the world's, translated) and advances when it is within the waypoint's tolerance or its
 step budget runs out; after the last waypoint it holds. The hand keeps the reset orientation (fingers down,
-closing along world y) or, for waypoints built with `forward=True`, points its fingers at the fixtures (+x);
-either is turned by the waypoint's yaw.
+closing along world y), pitched by the waypoints' `pitch` (a fraction of a right angle about the closing axis:
+1 points the fingers at the fixtures, +x), and turned by the waypoint's yaw.
 
 Pick-and-place experts grasp top-down across the object's narrow side, carry it clear of both supports and
 release it just above its destination (`_pick_and_place`). Door-opening experts hook the handle bar with one
@@ -29,11 +29,26 @@ from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim.objects import PROXIES
 from pointmap_jax.sim.tasks import TASKS
 from pointmap_jax.sim.tasks import placement as pl
-from pointmap_jax.sim.tasks.pnp import PAN_FLOOR_Z
+from pointmap_jax.sim.tasks.pnp import PAN_FLOOR_Z, SHELL_FLOOR_Z
 
 OPEN, CLOSE = -1.0, 1.0
 DOWN = jnp.asarray([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])  # TCP axes (columns): fingers down
-FORWARD = jnp.asarray([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # fingers towards +x (the fixtures)
+
+
+def pitched(pitch):
+    """TCP axes [3, 3] (columns) with the fingers tilted from down (pitch 0) towards +x (pitch 1, the fixtures)
+    about the closing axis (world y)."""
+    angle = -0.5 * math.pi * pitch
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.asarray([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]) @ DOWN
+
+
+def approach_direction(pitch, yaw):
+    """World unit vector [3] the fingers point along, for a pitch and hand yaw."""
+    return (
+        jnp.asarray([[jnp.cos(yaw), -jnp.sin(yaw), 0.0], [jnp.sin(yaw), jnp.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+        @ (pitched(pitch)[:, 2])
+    )
 
 
 @jax.tree_util.register_dataclass
@@ -42,18 +57,18 @@ class Waypoints:
     pos: jax.Array  # [K, 3] world TCP targets
     grip: jax.Array  # [K] -1 open / +1 close
     yaw: jax.Array  # [K] hand yaw about world z relative to DOWN, rad
-    forward: jax.Array  # [K] 1: fingers pointing +x (FORWARD) instead of down
+    pitch: jax.Array  # [K] 0: fingers down (DOWN) .. 1: fingers pointing +x (at the fixtures)
     speed: jax.Array  # [K] fraction of the action's full step (slow pushes keep contacts from tunnelling)
     tol: jax.Array  # [K] m
     budget: jax.Array  # [K] control steps before moving on regardless
 
 
-def waypoints(*points: tuple, forward: bool = False) -> Waypoints:
-    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `forward` orients the hand towards +x."""
+def waypoints(*points: tuple, pitch: float = 0.0) -> Waypoints:
+    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` tilts the fingers from down (0) to +x (1)."""
     points = [p if len(p) == 6 else (*p, 1.0) for p in points]
     pos, grip, yaw, tol, budget, speed = zip(*points, strict=True)
     return Waypoints(
-        forward=jnp.full(len(pos), float(forward), jnp.float32),
+        pitch=jnp.full(len(pos), float(pitch), jnp.float32),
         speed=jnp.asarray(speed, jnp.float32),
         pos=jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]),
         grip=jnp.asarray(grip, jnp.float32),
@@ -126,7 +141,7 @@ def _press_front(button, depth=0.012):
         (before, CLOSE, 0.0, 0.01, 60),
         (button + _v(depth, 0, 0), CLOSE, 0.0, 0.004, 30),
         (before + _v(-0.15, 0, -0.05), CLOSE, 0.0, 0.02, 60),
-        forward=True,
+        pitch=1.0,
     )
 
 
@@ -321,7 +336,7 @@ def _pull_open(h, data, door: str, hinge_xy, sign, bottom_z):
         # edge (crossing the door would push it shut).
         point(end, 0.02, 30, back=0.06, out=0.10, z=bottom_z - 0.09),
         point(0.0, 0.03, 40, back=0.07, out=0.16, z=bottom_z - 0.09, hand_deg=end),
-        forward=True,
+        pitch=1.0,
     )
 
 
@@ -370,6 +385,8 @@ GRASP_BELOW_CENTRE_M = 0.012
 RELEASE_GAP_M = 0.012  # the object's bottom this far above its destination's top face when the fingers open
 CARRY_CLEARANCE_M = 0.12  # the object's bottom this far above both supports while it is carried
 CARRY_SPEED = 0.35  # of the action's full step (0.05 m): faster carries shake spheres out of the flat pads
+ENCLOSURE_CLEARANCE_M = 0.05  # the object's bottom over a floor while it moves in or out of a cabinet / microwave
+ENCLOSURE_PITCH = 0.5  # fingers 45 deg down: the upper floor (1.41 m) is out of reach with them straight down
 
 
 def _object_yaw(h, data, variant):
@@ -382,31 +399,75 @@ def _object_yaw(h, data, variant):
     return jnp.mod(jnp.arctan2(axis[1], axis[0]) + math.pi / 2, math.pi) - math.pi / 2
 
 
-def _pick_and_place(h, data, variant, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15)):
-    """Top-down grasp of the target object (fingers across its narrow side), carry at a clearance over both
-    supports, lower until its bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away.
-    source_top / dest_top: world z of the faces the object leaves and lands on (constants or fixture state,
-    never the moving object, so the carry height stays put)."""
+def _pick_and_place(
+    h, data, variant, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15), pitch=0.0, front_x=None
+):
+    """Grasp the target object across its narrow side (fingers down, or tilted towards +x by `pitch`), carry it
+    at a clearance over both supports, lower until its bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open,
+    and back away. source_top / dest_top: world z of the faces the object leaves and lands on (constants or
+    fixture state, never the moving object, so the carry height stays put). With `front_x`, the object leaves
+    and enters through the front of an enclosure (a cabinet, the microwave): out to x = front_x at its lift
+    height, across at the destination's carry height, and in."""
     obj = pl.target_pos(h, data, variant)
     yaw = _object_yaw(h, data, variant)
     half_height = pl.target_half_height(h, variant)
-    grasp = obj - _v(0, 0, GRASP_BELOW_CENTRE_M)
-    carry_z = jnp.maximum(source_top, dest_top) + CARRY_CLEARANCE_M + half_height
-    release_z = dest_top + RELEASE_GAP_M + half_height - GRASP_BELOW_CENTRE_M
+    approach = approach_direction(pitch, yaw)
+    grasp = obj + GRASP_BELOW_CENTRE_M * approach
+    release_z = dest_top + RELEASE_GAP_M + half_height + (grasp - obj)[2]
     dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), release_z[None]])
-    up = jnp.stack([obj[0], obj[1], carry_z])
-    over = jnp.stack([dest[0], dest[1], carry_z])
+    if front_x is None:
+        carry_z = jnp.maximum(source_top, dest_top) + CARRY_CLEARANCE_M + half_height
+        carry = [jnp.stack([obj[0], obj[1], carry_z]), jnp.stack([dest[0], dest[1], carry_z])]
+    else:
+        lift_z = source_top + ENCLOSURE_CLEARANCE_M + half_height
+        dest_carry_z = dest_top + ENCLOSURE_CLEARANCE_M + half_height
+        carry = [jnp.stack([obj[0], obj[1], lift_z]), jnp.stack([front_x, obj[1], lift_z]),
+                 jnp.stack([front_x, dest[1], dest_carry_z]), jnp.stack([dest[0], dest[1], dest_carry_z])]  # fmt: skip
     return waypoints(
-        (obj + _v(0, 0, 0.12), OPEN, yaw, 0.01, 60),
-        (grasp, OPEN, yaw, 0.005, 40, 0.4),
+        (obj - 0.12 * approach, OPEN, yaw, 0.01 - 0.005 * (pitch > 0), 60),
+        (grasp, OPEN, yaw, 0.005, 40, 0.4 - 0.15 * (pitch > 0)),  # a tilted descent drifts more sideways
         (grasp, CLOSE, yaw, 0.0, 12),
-        (up, CLOSE, yaw, 0.02, 60, CARRY_SPEED),
-        (over, CLOSE, yaw, 0.02, 120, CARRY_SPEED),
+        *[(p, CLOSE, yaw, 0.02, 60, CARRY_SPEED) for p in carry],
         (dest, CLOSE, yaw, 0.008, 50, 0.3),
         (dest, OPEN, yaw, 0.0, 10),
-        (dest + _v(0, 0, 0.10), OPEN, yaw, 0.02, 30),
+        (dest - 0.10 * approach, OPEN, yaw, 0.02, 30),
         (dest + _v(*retreat), OPEN, yaw, 0.02, 40),
+        pitch=pitch,
     )
+
+
+def _enclosure_front(fixture: str) -> float:
+    """World x a carried object passes through in front of an enclosure's opening."""
+    front = fx.UPPER_FRONT_X if fixture == "cabinet" else fx.WALL_X - fx.MICROWAVE["depth"]
+    return front - 0.10
+
+
+@register("PnPCounterToCabinet")
+def _pnp_counter_to_cabinet(h, data, variant):
+    dest = jnp.stack([fx.UPPER_FRONT_X + 0.12, pl.target_pos(h, data, variant)[1]])
+    return _pick_and_place(h, data, variant, fx.COUNTER_TOP_M, dest, SHELL_FLOOR_Z, retreat=(-0.30, 0.0, 0.0),
+                           pitch=ENCLOSURE_PITCH, front_x=_enclosure_front("cabinet"))  # fmt: skip
+
+
+@register("PnPCabinetToCounter")
+def _pnp_cabinet_to_counter(h, data, variant):
+    dest = jnp.stack([0.10, pl.target_pos(h, data, variant)[1]])
+    return _pick_and_place(h, data, variant, SHELL_FLOOR_Z, dest, fx.COUNTER_TOP_M, pitch=ENCLOSURE_PITCH,
+                           front_x=_enclosure_front("cabinet"))  # fmt: skip
+
+
+@register("PnPCounterToMicrowave")
+def _pnp_counter_to_microwave(h, data, variant):
+    xy, top = _receptacle(h, data, "plate")
+    return _pick_and_place(h, data, variant, fx.COUNTER_TOP_M, xy, top, retreat=(-0.30, 0.0, 0.0),
+                           pitch=ENCLOSURE_PITCH, front_x=_enclosure_front("microwave"))  # fmt: skip
+
+
+@register("PnPMicrowaveToCounter")
+def _pnp_microwave_to_counter(h, data, variant):
+    xy, top = _receptacle(h, data, "plate")
+    return _pick_and_place(h, data, variant, SHELL_FLOOR_Z, xy, top, pitch=ENCLOSURE_PITCH,
+                           front_x=_enclosure_front("microwave"))  # fmt: skip
 
 
 def _receptacle(h, data, name):
@@ -483,7 +544,7 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     error = w.pos[k] - ee
     yaw = w.yaw[k]
     c, s = jnp.cos(yaw), jnp.sin(yaw)
-    base_rot = jnp.where(w.forward[k] > 0.5, FORWARD, DOWN)
+    base_rot = pitched(w.pitch[k])
     target_rot = jnp.asarray([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ base_rot
     rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
     action = jnp.concatenate([
