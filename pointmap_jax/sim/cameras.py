@@ -18,6 +18,9 @@ from pointmap_jax import geometry as geo
 MOUNT_HEIGHT_M = 0.70  # arm mount above the floor (RoboCasa, torso at 0)
 THIRD_PERSON = ("agentview_left", "agentview_right")
 CAMERAS = (*THIRD_PERSON, "wrist")
+# Depth beyond this range is invalid (0), as a RealSense-class sensor reports it: rays along the counter run
+# otherwise meet the infinite floor plane kilometres away, past what uint16 millimetres can store.
+MAX_DEPTH_M = 10.0
 FOVY_DEG = {"agentview_left": 60.0, "agentview_right": 60.0, "wrist": 75.0}
 REFERENCE_POSES = {
     "agentview_left": ((-0.50, 0.35, 1.05), (0.5562, 0.2994, -0.3768, -0.6775)),

@@ -4,7 +4,8 @@ jit- and vmap-able `reset(key)`, `step(state, action)`, `observe(state)`, `succe
 All tasks of a kitchen family share one compiled model, so a batch may mix them; `jax.vmap(env.reset)(keys)`
 makes a batch. Per episode the env state carries what varies through model fields: the arm mount's world
 position (the robot stands in front of the task's fixture) and the colour palette. Observations: per camera
-`images` uint8 [H, W, 3], `depth` float32 metres [H, W] (0 = no surface), `intrinsics` [3, 3], `cam_to_base`
+`images` uint8 [H, W, 3], `depth` float32 metres [H, W] (0 = no surface within cameras.MAX_DEPTH_M),
+`intrinsics` [3, 3], `cam_to_base`
 [4, 4] (OpenCV camera -> robot base; the wrist camera's changes every step); `ee_pos` [3] and `ee_quat` [4]
 (wxyz) in the base frame; `joint_pos` [7]; `gripper` [1] (finger opening, metres); `task` (index into
 `env.tasks`) and `variant` (`env.instruction(task, variant)` gives the text).
@@ -233,6 +234,7 @@ class KitchenEnv:
                 self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048, rgba=rgba, geom_size=geom_size
             )
         )(pos, rot, fovy)
+        depth = jnp.where(depth <= rig.MAX_DEPTH_M, depth, 0.0)
         world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
         cam_to_base = geo.compose(base_from_world[None], world_from_cam)
         ee_pos, ee_rot = ee_pose_in_base(d, self.arm)
