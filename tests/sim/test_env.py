@@ -348,3 +348,25 @@ def test_a_rolled_sphere_on_the_plate_still_counts(objects_env, objects_fns):
 
 def _target(env, state):
     return pl.target_pos(env.handles, state.data, state.variant)
+
+
+def test_depth_beyond_sensor_range_is_invalid(env, fns):
+    """A third-person camera looking level along the counter run sees the infinite floor plane far beyond a depth
+    sensor's range: those pixels keep their colour but get depth 0 (invalid), never a value past MAX_DEPTH_M (the
+    uint16-millimetre dataset could not store the 187 km a wrist camera once saw)."""
+    reset, _, observe, _ = fns
+    state = reset(jax.random.key(0), env.tasks.index("OpenDrawer"))
+    # mount_from_camera (MuJoCo axes): 1.2 m up, looking along +y (the run) and 1 degree down, beside the counter
+    tilt = np.deg2rad(1.0)
+    look = np.array([0.0, np.cos(tilt), -np.sin(tilt)])
+    up = np.array([0.0, np.sin(tilt), np.cos(tilt)])
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([np.cross(up, -look), up, -look], axis=1)
+    pose[:3, 3] = (-0.3, 0.0, 0.5)
+    poses = np.asarray(state.camera_poses).copy()
+    poses[0] = pose
+    obs = observe(state.replace(camera_poses=jnp.asarray(poses, jnp.float32)))
+    depth, rgb = np.asarray(obs["depth"]["agentview_left"]), np.asarray(obs["images"]["agentview_left"])
+    assert depth.max() <= rig.MAX_DEPTH_M
+    far = (depth == 0) & (rgb.sum(-1) > 0)  # something was hit (it is drawn) beyond the sensor's range
+    assert far[SIZE // 2 :].sum() >= SIZE  # rows just below the horizon meet the floor far away
