@@ -193,7 +193,9 @@ def _faucet_on(h, data, variant):
 def _spout(h, data, variant):
     """Sweep the closed fingertips around the spout's pivot on the side opposite the requested direction, so
     the arm is pushed 45 degrees that way (left = negative spout angle = towards +y)."""
-    pivot = jnp.asarray(h["site_pos"]["sink_spout_site"]) + _v(0.17, 0, 0)  # the site sits 0.17 m out on the arm
+    # The site sits 0.17 m out on the arm. The TCP goes 15 mm below the arm's axis so the pads' faces cover its
+    # whole 26 mm height: level with it, the pads' lower edges met the round arm above its middle and rode over it.
+    pivot = jnp.asarray(h["site_pos"]["sink_spout_site"]) + _v(0.17, 0, -0.015)
     side = jnp.where(variant == 0, -1.0, 1.0)  # the sign of the target angle
     radius, off = 0.13, 0.02  # off: the fingertip pair (+-0.012 m) pressed 5 mm into the arm (r 0.013 m)
 
@@ -202,11 +204,14 @@ def _spout(h, data, variant):
         normal = side * jnp.stack([-jnp.sin(angle), jnp.cos(angle), 0.0])  # the side we push from
         return pivot + radius * arm + off * normal
 
-    sweep = [(point(side * jnp.deg2rad(a)), CLOSE, 0.0, 0.008, 30, 0.3) for a in (-5.0, 10.0, 25.0, 40.0, 55.0, 65.0)]
+    # The hand yaws with the arm, so the pads' faces stay across its tangent (with a fixed yaw the round arm slid
+    # along the pads' faces and off their 2 cm width after 18 degrees).
+    sweep = [(point(side * jnp.deg2rad(a)), CLOSE, side * jnp.deg2rad(a), 0.008, 30, 0.3)
+             for a in (-5.0, 10.0, 25.0, 40.0, 55.0, 65.0)]  # fmt: skip
     return waypoints(
         (point(side * jnp.deg2rad(-5.0)) + _v(0, 0, 0.10), CLOSE, 0.0, 0.01, 80),
         *sweep,
-        (sweep[-1][0] + _v(-0.08, 0, 0.12), CLOSE, 0.0, 0.02, 40),
+        (sweep[-1][0] + _v(-0.08, 0, 0.12), CLOSE, sweep[-1][2], 0.02, 40),
     )
 
 
