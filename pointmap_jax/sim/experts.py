@@ -404,18 +404,21 @@ def _object_yaw(h, data, variant):
     return jnp.mod(jnp.arctan2(axis[1], axis[0]) + math.pi / 2, math.pi) - math.pi / 2
 
 
-def _pick_and_place(
-    h, data, variant, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15), pitch=0.0, front_x=None
-):
-    """Grasp the target object across its narrow side (fingers down, or tilted towards +x by `pitch`), carry it
-    at a clearance over both supports, lower until its bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open,
-    and back away. source_top / dest_top: world z of the faces the object leaves and lands on (constants or
-    fixture state, never the moving object, so the carry height stays put). With `front_x`, the object leaves
-    and enters through the front of an enclosure (a cabinet, the microwave): out to x = front_x at its lift
-    height, across at the destination's carry height, and in."""
-    obj = pl.target_pos(h, data, variant)
-    yaw = _object_yaw(h, data, variant)
-    half_height = pl.target_half_height(h, variant)
+def _pick_and_place(h, data, variant, *args, **kwargs):
+    """`_carry` of the task's target object: grasped across its narrow side."""
+    obj, yaw, half = pl.target_pos(h, data, variant), _object_yaw(h, data, variant), pl.target_half_height(h, variant)
+    return _carry(obj, yaw, half, *args, **kwargs)
+
+
+def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15), pitch=0.0,
+           front_x=None):  # fmt: skip
+    """Grasp an object at `obj` (its centre, world; `half_height` above its bottom) with the hand at `yaw`
+    (fingers down, or tilted towards +x by `pitch`), carry it at a clearance over both supports, lower until its
+    bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away. source_top / dest_top: world z of
+    the faces the object leaves and lands on (constants or fixture state, never the moving object, so the carry
+    height stays put). With `front_x`, the object leaves and enters through the front of an enclosure (a
+    cabinet, the microwave): out to x = front_x at its lift height, across at the destination's carry height,
+    and in."""
     approach = approach_direction(pitch, yaw)
     grasp = obj + GRASP_BELOW_CENTRE_M * approach
     release_z = dest_top + RELEASE_GAP_M + half_height + (grasp - obj)[2]
@@ -473,6 +476,35 @@ def _pnp_microwave_to_counter(h, data, variant):
     xy, top = _receptacle(h, data, "plate")
     return _pick_and_place(h, data, variant, SHELL_FLOOR_Z, xy, top, pitch=ENCLOSURE_PITCH,
                            front_x=_enclosure_front("microwave"))  # fmt: skip
+
+
+# The mug is grasped across its 7 cm body (the pads close along its local x, away from the handle on local +y),
+# its walls mid-pad: the grasp reference sits this far above the mug's origin (the base's top face).
+MUG_GRASP_Z_M = 0.042
+MUG_BOTTOM_M = 0.046  # from the grasp reference down to the base's underside
+
+
+def _mug(h, data):
+    """(grasp reference [3], hand yaw) of the mug where it is now."""
+    rot = data.xmat[h["bodies"]["mug"]].reshape(3, 3)
+    yaw = jnp.arctan2(rot[1, 0], rot[0, 0]) - math.pi / 2  # closing along the mug's local x
+    yaw = jnp.mod(yaw + math.pi / 2, math.pi) - math.pi / 2
+    return pl.body_pos(h, data, "mug") + _v(0, 0, MUG_GRASP_Z_M), yaw
+
+
+@register("CoffeeSetupMug")
+def _coffee_setup_mug(h, data, variant):
+    site = jnp.asarray(h["site_pos"]["coffee_receptacle"])
+    obj, yaw = _mug(h, data)
+    return _carry(obj, yaw, MUG_BOTTOM_M, fx.COUNTER_TOP_M, site[:2], site[2], retreat=(-0.30, 0.0, 0.05))
+
+
+@register("CoffeeServeMug")
+def _coffee_serve_mug(h, data, variant):
+    site = jnp.asarray(h["site_pos"]["coffee_receptacle"])
+    obj, yaw = _mug(h, data)
+    dest = jnp.stack([jnp.asarray(0.14, jnp.float32), site[1] - 0.25])  # free counter to the machine's right
+    return _carry(obj, yaw, MUG_BOTTOM_M, site[2], dest, fx.COUNTER_TOP_M)
 
 
 def _receptacle(h, data, name):
