@@ -14,7 +14,6 @@ parts need not sum to the whole; the record keeps both. Per env-step microsecond
 import argparse
 
 import jax
-import jax.numpy as jnp
 from mujoco import mjx
 
 from benchmarks.record import time_fn, write_record
@@ -86,5 +85,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    jnp.zeros(())  # initialise the backend before timing
     main()

@@ -43,12 +43,15 @@ def pitched(pitch):
     return jnp.asarray([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]) @ DOWN
 
 
-def approach_direction(pitch, yaw):
-    """World unit vector [3] the fingers point along, for a pitch and hand yaw."""
-    return (
-        jnp.asarray([[jnp.cos(yaw), -jnp.sin(yaw), 0.0], [jnp.sin(yaw), jnp.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
-        @ (pitched(pitch)[:, 2])
-    )
+def hand_rotation(pitch, yaw):
+    """World TCP axes [3, 3] (columns) for a pitch (see `pitched`) and a hand yaw about world z, rad."""
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.asarray([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ pitched(pitch)
+
+
+def _wrap_half_turn(angle):
+    """An angle wrapped to [-pi/2, pi/2): a hand yaw and that yaw + pi close the fingers along the same axis."""
+    return jnp.mod(angle + math.pi / 2, math.pi) - math.pi / 2
 
 
 @jax.tree_util.register_dataclass
@@ -308,9 +311,10 @@ def _rot_z(angle):
     return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
 
 
-def _pull_open(h, data, door: str, hinge_xy, sign, bottom_z):
+def _pull_open(h, data, door: str, hinge_xy, door_width, sign, bottom_z):
     """Hook the handle of `door` (qpos handle name) and pull it open to PULL_ANGLES_DEG[-1]; then slide the pad
-    out along the bar and back away. sign: +1 right-hinged (opens with a positive angle), -1 left-hinged."""
+    out along the bar and back away. The door as `_door_hinges` gives it (its width is not needed: the handle
+    site is); sign: +1 right-hinged (opens with a positive angle), -1 left-hinged."""
     body = {"single_door": "single_cabinet_door", "microwave_door": "microwave_door",
             "double_door_r": "double_cabinet_door_r", "double_door_l": "double_cabinet_door_l"}[door]  # fmt: skip
     handle = _site(h, data, f"{body}_handle_site")
@@ -345,16 +349,11 @@ def _pull_open(h, data, door: str, hinge_xy, sign, bottom_z):
     )
 
 
-def _hinge_sign_bottom(door):
-    hinge_xy, _, sign, bottom_z = door
-    return hinge_xy, sign, bottom_z
-
-
 @register("OpenSingleDoor")
 def _open_single(h, data, variant):
     doors = _door_hinges(h)
-    cabinet = _pull_open(h, data, "single_door", *_hinge_sign_bottom(doors["single"]))
-    microwave = _pull_open(h, data, "microwave_door", *_hinge_sign_bottom(doors["microwave"]))
+    cabinet = _pull_open(h, data, "single_door", *doors["single"])
+    microwave = _pull_open(h, data, "microwave_door", *doors["microwave"])
     return jax.tree.map(lambda a, b: jnp.where(variant == 0, a, b), cabinet, microwave)
 
 
@@ -363,8 +362,8 @@ def _open_double(h, data, variant):
     doors = _door_hinges(h)
     # The left door first: the right door's hook approaches past its free edge, where the closed left door's
     # handle is.
-    left = _pull_open(h, data, "double_door_l", *_hinge_sign_bottom(doors["double_l"]))
-    right = _pull_open(h, data, "double_door_r", *_hinge_sign_bottom(doors["double_r"]))
+    left = _pull_open(h, data, "double_door_l", *doors["double_l"])
+    right = _pull_open(h, data, "double_door_r", *doors["double_r"])
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), left, right)
 
 
@@ -401,7 +400,7 @@ def _object_yaw(h, data, variant):
     rot = data.geom_xmat[geom].reshape(3, 3)
     is_capsule = jnp.asarray(h["category_proxy"])[variant] == PROXIES.index("capsule")
     axis = jnp.where(is_capsule, rot[:, 2], rot[:, 0])  # a capsule's long axis is its geom z
-    return jnp.mod(jnp.arctan2(axis[1], axis[0]) + math.pi / 2, math.pi) - math.pi / 2
+    return _wrap_half_turn(jnp.arctan2(axis[1], axis[0]))
 
 
 def _pick_and_place(h, data, variant, *args, **kwargs):
@@ -419,7 +418,7 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
     height stays put). With `front_x`, the object leaves and enters through the front of an enclosure (a
     cabinet, the microwave): out to x = front_x at its lift height, across at the destination's carry height,
     and in."""
-    approach = approach_direction(pitch, yaw)
+    approach = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
     grasp = obj + GRASP_BELOW_CENTRE_M * approach
     release_z = dest_top + RELEASE_GAP_M + half_height + (grasp - obj)[2]
     dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), release_z[None]])
@@ -487,8 +486,7 @@ MUG_BOTTOM_M = 0.046  # from the grasp reference down to the base's underside
 def _mug(h, data):
     """(grasp reference [3], hand yaw) of the mug where it is now."""
     rot = data.xmat[h["bodies"]["mug"]].reshape(3, 3)
-    yaw = jnp.arctan2(rot[1, 0], rot[0, 0]) - math.pi / 2  # closing along the mug's local x
-    yaw = jnp.mod(yaw + math.pi / 2, math.pi) - math.pi / 2
+    yaw = _wrap_half_turn(jnp.arctan2(rot[1, 0], rot[0, 0]) - math.pi / 2)  # closing along the mug's local x
     return pl.body_pos(h, data, "mug") + _v(0, 0, MUG_GRASP_Z_M), yaw
 
 
@@ -579,10 +577,7 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     ee = d.site_xpos[h["ee_site"]]
     ee_rot = d.site_xmat[h["ee_site"]].reshape(3, 3)
     error = w.pos[k] - ee
-    yaw = w.yaw[k]
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    base_rot = pitched(w.pitch[k])
-    target_rot = jnp.asarray([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ base_rot
+    target_rot = hand_rotation(w.pitch[k], w.yaw[k])
     rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
     action = jnp.concatenate([
         jnp.clip(error / env.controller.pos_scale, -w.speed[k], w.speed[k]),

@@ -87,7 +87,7 @@ def menagerie_panda_mjcf(path: pathlib.Path | None = None, prefix: str = "panda_
             element.set("contype", "0")
             element.set("conaffinity", "0")
     hand = next(b for b in base.iter("body") if b.get("name") == f"{prefix}hand")
-    camera = {k: " ".join(map(str, v)) if isinstance(v, tuple) else str(v) for k, v in panda.WRIST_CAMERA.items()}
+    camera = {k: panda.mjcf_value(v) for k, v in panda.WRIST_CAMERA.items()}
     ET.SubElement(hand, "camera", name=f"{prefix}wrist", **camera)
 
     actuators = root.find("actuator")

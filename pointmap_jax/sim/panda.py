@@ -61,9 +61,14 @@ _LINK_GEOMS = (
 )
 
 
+def mjcf_value(value) -> str:
+    """An MJCF attribute value: sequences joined with spaces."""
+    return " ".join(map(str, value)) if isinstance(value, tuple | list) else str(value)
+
+
 def _tag(element: str, close: bool = True, **attrs) -> str:
-    """An MJCF element; attribute values are joined with spaces when they are sequences."""
-    parts = [f'{k}="{" ".join(map(str, v)) if isinstance(v, tuple | list) else v}"' for k, v in attrs.items()]
+    """An MJCF element with `mjcf_value` attribute values."""
+    parts = [f'{k}="{mjcf_value(v)}"' for k, v in attrs.items()]
     return f"<{element} {' '.join(parts)}{'/' if close else ''}>"
 
 
