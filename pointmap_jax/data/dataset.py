@@ -2,9 +2,9 @@
 record per step in the layout of `schema.py`.
 
 Writing goes through a staging area so that an interrupted collection loses nothing: `DatasetWriter.add_episode`
-validates every step and stores the episode as `_staging/episode_XXXXXX.npz` + `.json` (the JSON is written
-last, so a half-written episode is never seen); `finalize()` builds the TFDS dataset from the staged episodes
-in episode-id order and removes the staging area. Layout of a finished dataset:
+validates every step and stages the episode's serialised records (encoded in worker processes if asked);
+`finalize()` concatenates the staged records in episode-id order into the dataset's shards, writes its TFDS
+metadata and removes the staging area. Layout of a finished dataset:
 
     ROOT/kitchen_demos/1.0.0/{dataset_info.json, features.json, metadata.json, *.array_record-*, steps_index.npz}
 
@@ -15,56 +15,24 @@ normalisation statistics need no image decoding. Records keep generation order (
 the reader checks each record's (episode_id, step) against the index.
 """
 
+import collections
+import concurrent.futures
+import functools
 import json
+import multiprocessing
 import os
 import pathlib
 import shutil
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
-from pointmap_jax.data import schema
-from pointmap_jax.paths import flatten, unflatten
+from pointmap_jax.data import records, schema
+from pointmap_jax.paths import flatten
 
 DATASET_NAME = "kitchen_demos"
 VERSION = "1.0.0"
-
-
-def _png(rgb: np.ndarray) -> bytes:
-    import io
-
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(rgb).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
-
-
-def features(image_size: tuple[int, int]):
-    """The TFDS FeaturesDict of one step record (schema.py)."""
-    import tensorflow_datasets as tfds
-
-    h, w = image_size
-    tensor = tfds.features.Tensor
-    camera = lambda: tfds.features.FeaturesDict({  # noqa: E731
-        "rgb": tfds.features.Image(shape=(h, w, 3), encoding_format="png"),
-        "depth": tensor(shape=(h, w), dtype=np.uint16, encoding=tfds.features.Encoding.ZLIB),
-        "intrinsics": tensor(shape=(3, 3), dtype=np.float32),
-        "cam_to_base": tensor(shape=(4, 4), dtype=np.float32),
-    })  # fmt: skip
-    return tfds.features.FeaturesDict({
-        "episode_id": np.int32, "step": np.int32, "is_first": np.bool_, "is_last": np.bool_, "is_terminal": np.bool_,
-        "observation": tfds.features.FeaturesDict({
-            **{cam: camera() for cam in schema.CAMERAS},
-            "ee_pos": tensor(shape=(3,), dtype=np.float32), "ee_quat": tensor(shape=(4,), dtype=np.float32),
-            "joint_pos": tensor(shape=(7,), dtype=np.float32), "gripper": tensor(shape=(1,), dtype=np.float32),
-        }),
-        "action": tensor(shape=(schema.ACTION_DIM,), dtype=np.float32),
-        "language_instruction": tfds.features.Text(),
-        "sim": tfds.features.FeaturesDict({
-            "qpos": tensor(shape=(None,), dtype=np.float32), "qvel": tensor(shape=(None,), dtype=np.float32),
-        }),
-    })  # fmt: skip
+SHARD_BYTES = 256 * 2**20  # target size of a finished dataset's array_record files
 
 
 class DatasetWriter:
@@ -73,16 +41,24 @@ class DatasetWriter:
     An episode is a nested dict in the record layout with a leading time axis T on every array (depth uint16
     millimetres [T, H, W]), `language_instruction` one string, plus `metadata` (JSON-serialisable: task,
     seed, camera configuration, scene parameters, ...). `action_bound`: the |action| limit the writer enforces
-    (1.0 for the kitchen's normalised delta actions; None for real-robot action spaces).
+    (1.0 for the kitchen's normalised delta actions; None for real-robot action spaces). `workers`: processes
+    that encode staged episodes (PNG, zlib, serialisation: most of the cost of writing) while the caller goes
+    on; 0 encodes in the calling process.
+
+    Staging: every episode becomes `_staging/episode_XXXXXX.array_record` (its serialised step records) +
+    `.index.npz` (its actions and states) + `.json` (its metadata). The JSONs are written in episode-id order,
+    each once its records are complete, so an interrupted collection keeps a contiguous prefix of complete
+    episodes and a new writer on the same root resumes after it.
     """
 
     def __init__(
-        self, root: str | os.PathLike, *, image_size: tuple[int, int], action_bound: float | None = 1.0
-    ) -> None:
+        self, root: str | os.PathLike, *, image_size: tuple[int, int], action_bound: float | None = 1.0,
+        workers: int = 0,
+    ) -> None:  # fmt: skip
         self.root = pathlib.Path(root)
         self.staging = self.root / "_staging"
-        self.image_size, self.action_bound = tuple(image_size), action_bound
-        if (self.root / DATASET_NAME).exists():
+        self.image_size, self.action_bound, self.workers = tuple(image_size), action_bound, workers
+        if list(self.root.glob(f"{DATASET_NAME}/*/dataset_info.json")):
             raise FileExistsError(f"{self.root} already holds a finished dataset; choose another --out or delete it.")
         self.staging.mkdir(parents=True, exist_ok=True)
         config = {"image_size": list(self.image_size)}
@@ -93,6 +69,16 @@ class DatasetWriter:
                 raise ValueError(f"{self.staging} was started with {previous}, not {config}; use another --out.")
         else:
             config_path.write_text(json.dumps(config))
+        committed = [m["episode_id"] for m in self.staged()]
+        if committed != list(range(len(committed))):
+            raise ValueError(f"{self.staging}: the staged episodes are not numbered 0..{len(committed) - 1}; "
+                             "was a file deleted by hand? Restore it or start a new --out.")  # fmt: skip
+        self._next_id = len(committed)
+        for path in self.staging.glob("episode_*"):  # parts of episodes an interruption cut off before their JSON
+            if int(path.name.split(".")[0].removeprefix("episode_")) >= self._next_id:
+                path.unlink()
+        self._pending: collections.deque = collections.deque()  # (episode id, future of its record file, metadata)
+        self._pool: concurrent.futures.Executor | None = None
 
     def staged(self) -> list[dict]:
         """Metadata of the complete episodes staged so far (sorted by episode id)."""
@@ -100,92 +86,125 @@ class DatasetWriter:
 
     def add_episode(self, episode: Mapping, metadata: Mapping) -> int:
         """Validates every step (raising schema.StepError naming the episode, step and field) and stages the
-        episode; returns its id. Nothing is written for an episode with a bad step."""
-        episode_id = len(self.staged())
-        steps = np.asarray(episode["action"]).shape[0]
-        if steps < 1:
-            raise schema.StepError(f"episode {episode_id}: has no steps")
-        flat = flatten({k: v for k, v in episode.items() if k != "language_instruction"})
-        for key, value in flat.items():
-            if np.shape(value)[:1] != (steps,):
-                raise schema.StepError(f"episode {episode_id}: field `{key}` has {np.shape(value)[:1]} steps, not {steps}")
-        for t in range(steps):
-            step = unflatten({k: v[t] for k, v in flat.items()})
-            step["language_instruction"] = episode["language_instruction"]
-            schema.validate_step(
-                step, episode=episode_id, t=t, image_size=self.image_size, action_bound=self.action_bound
-            )
-        name = self.staging / f"episode_{episode_id:06d}"
-        np.savez_compressed(f"{name}.npz", **{k: np.asarray(v) for k, v in flat.items()})
-        record = {**metadata, "episode_id": episode_id, "num_steps": steps,
+        episode; returns its id. Nothing is written for an episode with a bad step. With workers, the episode
+        is complete on disk once a later call, `flush()` or `finalize()` has committed it."""
+        episode_id = self._next_id
+        schema.validate_episode(
+            episode, episode_id=episode_id, image_size=self.image_size, action_bound=self.action_bound
+        )
+        flat = {
+            k: np.asarray(v)
+            for k, v in flatten({k: v for k, v in episode.items() if k != "language_instruction"}).items()
+        }
+        name = self._name(episode_id)
+        obs = episode["observation"]
+        state = schema.kitchen_state(obs["ee_pos"], obs["ee_quat"], obs["gripper"])
+        np.savez(f"{name}.index.npz", action=flat["action"], state=state)
+        job = functools.partial(
+            records.write_episode, f"{name}.array_record", flat, episode_id=episode_id,
+            language_instruction=episode["language_instruction"], terminal=bool(metadata.get("success", False)),
+            image_size=self.image_size, cameras=schema.CAMERAS, action_dim=schema.ACTION_DIM,
+        )  # fmt: skip
+        if self.workers:
+            if self._pool is None:
+                # spawn, not fork: forking a process that runs XLA's threads can deadlock; workers only encode
+                context = multiprocessing.get_context("spawn")
+                self._pool = concurrent.futures.ProcessPoolExecutor(self.workers, mp_context=context)
+            future = self._pool.submit(job)
+        else:
+            future = concurrent.futures.Future()
+            future.set_result(job())
+        record = {**metadata, "episode_id": episode_id, "num_steps": len(flat["action"]),
                   "language_instruction": episode["language_instruction"]}  # fmt: skip
-        tmp = name.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(record))
-        tmp.rename(name.with_suffix(".json"))
+        self._pending.append((episode_id, future, record))
+        self._next_id += 1
+        self._commit(keep=2 * self.workers)  # bounded: each pending episode holds its arrays in memory
         return episode_id
 
-    def _records(self, episodes: list[dict]) -> Iterator[tuple[int, dict]]:
-        key = 0
-        for meta in episodes:
-            with np.load(self.staging / f"episode_{meta['episode_id']:06d}.npz") as z:
-                arrays = {k: z[k] for k in z.files}
-            n = meta["num_steps"]
-            for t in range(n):
-                step = unflatten({k: v[t] for k, v in arrays.items()})
-                for cam in schema.CAMERAS:
-                    step["observation"][cam]["rgb"] = _png(step["observation"][cam]["rgb"])
-                step.update(
-                    episode_id=meta["episode_id"], step=t, is_first=t == 0, is_last=t == n - 1,
-                    is_terminal=bool(t == n - 1 and meta.get("success", False)),
-                    language_instruction=meta["language_instruction"],
-                )  # fmt: skip
-                yield key, step
-                key += 1
+    def _name(self, episode_id: int) -> pathlib.Path:
+        return self.staging / f"episode_{episode_id:06d}"
+
+    def _commit(self, keep: int) -> None:
+        """Writes the JSON of every encoded episode, in id order, waiting while more than `keep` are pending."""
+        while self._pending and (len(self._pending) > keep or self._pending[0][1].done()):
+            episode_id, future, record = self._pending.popleft()
+            record["num_bytes"] = future.result()  # re-raises an error of the worker
+            tmp = self._name(episode_id).with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(record))
+            tmp.rename(self._name(episode_id).with_suffix(".json"))
+
+    def flush(self) -> None:
+        """Waits until every added episode is staged."""
+        self._commit(keep=0)
+
+    def close(self) -> None:
+        """Flushes and stops the worker processes."""
+        try:
+            self.flush()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown()
+                self._pool = None
+
+    def __enter__(self) -> "DatasetWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     def finalize(self, *, description: str = "") -> pathlib.Path:
-        """Writes the TFDS dataset from every staged episode; returns its version directory."""
+        """Writes the TFDS dataset from every staged episode (their records concatenated into shards of about
+        SHARD_BYTES, in episode-id order); returns its version directory."""
         import tensorflow_datasets as tfds
+        from array_record.python import array_record_module
 
+        self.close()
         episodes = self.staged()
         if not episodes:
             raise ValueError(f"No staged episodes in {self.staging}; nothing to write.")
         first = np.cumsum([0] + [e["num_steps"] for e in episodes[:-1]])
+        shards: list[list[dict]] = [[]]
         for e, f in zip(episodes, first, strict=True):
             e["first_record"] = int(f)
-        writer = self
-        feats = features(self.image_size)
-
-        class KitchenDemos(tfds.core.GeneratorBasedBuilder, skip_registration=True):
-            VERSION = tfds.core.Version(VERSION)
-
-            def _info(self):
-                return tfds.core.DatasetInfo(
-                    builder=self, description=description or "Calibrated RGB-D robot demonstrations (pointmap_jax).",
-                    features=feats, disable_shuffling=True,
-                    metadata=tfds.core.MetadataDict(
-                        episodes=episodes, image_size=list(writer.image_size),
-                    ),
-                )  # fmt: skip
-
-            def _split_generators(self, dl_manager):
-                return {"train": self._generate_examples()}
-
-            def _generate_examples(self):
-                return writer._records(episodes)
-
-        builder = KitchenDemos(data_dir=str(self.root), file_format="array_record")
-        builder.download_and_prepare()
-        version_dir = pathlib.Path(builder.data_dir)
+            if shards[-1] and sum(x["num_bytes"] for x in shards[-1]) + e["num_bytes"] > SHARD_BYTES:
+                shards.append([])
+            shards[-1].append(e)
+        build = self.root / DATASET_NAME / f"incomplete.{VERSION}"  # renamed to VERSION once complete
+        shutil.rmtree(build, ignore_errors=True)
+        build.mkdir(parents=True)
+        for i, shard in enumerate(shards):
+            path = build / f"{DATASET_NAME}-train.array_record-{i:05d}-of-{len(shards):05d}"
+            writer = array_record_module.ArrayRecordWriter(os.fspath(path), records.ARRAY_RECORD_OPTIONS)
+            for e in shard:
+                reader = array_record_module.ArrayRecordReader(os.fspath(self._name(e["episode_id"])) + ".array_record")
+                if reader.num_records() != e["num_steps"]:
+                    raise ValueError(f"{self.staging}: episode {e['episode_id']} has {reader.num_records()} records, "
+                                     f"its metadata {e['num_steps']} steps; the staging area is damaged.")  # fmt: skip
+                for serialized in reader.read_all():
+                    writer.write(serialized)
+                reader.close()
+            writer.close()
         index = {"episode_id": [], "step": [], "action": [], "state": []}
-        for meta in episodes:
-            with np.load(self.staging / f"episode_{meta['episode_id']:06d}.npz") as z:
+        for e in episodes:
+            with np.load(f"{self._name(e['episode_id'])}.index.npz") as z:
                 index["action"].append(z["action"])
-                index["state"].append(
-                    schema.kitchen_state(z["observation/ee_pos"], z["observation/ee_quat"], z["observation/gripper"])
-                )
-            index["episode_id"].append(np.full(meta["num_steps"], meta["episode_id"], np.int32))
-            index["step"].append(np.arange(meta["num_steps"], dtype=np.int32))
-        np.savez(version_dir / "steps_index.npz", **{k: np.concatenate(v) for k, v in index.items()})
+                index["state"].append(z["state"])
+            index["episode_id"].append(np.full(e["num_steps"], e["episode_id"], np.int32))
+            index["step"].append(np.arange(e["num_steps"], dtype=np.int32))
+        np.savez(build / "steps_index.npz", **{k: np.concatenate(v) for k, v in index.items()})
+        split = tfds.core.SplitInfo(
+            name="train", shard_lengths=[sum(e["num_steps"] for e in shard) for shard in shards],
+            num_bytes=sum(e["num_bytes"] for e in episodes),
+        )  # fmt: skip
+        tfds.folder_dataset.write_metadata(
+            data_dir=build, features=records.features(self.image_size, schema.CAMERAS, schema.ACTION_DIM),
+            split_infos=[split], version=VERSION, check_data=False,
+            description=description or "Calibrated RGB-D robot demonstrations (pointmap_jax).",
+            disable_shuffling=True,
+            metadata=tfds.core.MetadataDict(episodes=episodes, image_size=list(self.image_size)),
+        )  # fmt: skip
+        version_dir = build.with_name(VERSION)
+        build.rename(version_dir)
         shutil.rmtree(self.staging)
         return version_dir
 

@@ -23,6 +23,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from pointmap_jax import geometry as geo
+from pointmap_jax.paths import flatten
 
 CAMERAS = ("agentview_left", "agentview_right", "wrist")
 ACTION_DIM = 7
@@ -74,15 +75,11 @@ def _check_array(where: str, field: str, x, shape: tuple, dtype) -> np.ndarray:
     return x
 
 
-def validate_step(
-    step: Mapping, *, episode: int, t: int, image_size: tuple[int, int], action_bound: float | None = 1.0
+def _validate(
+    step: Mapping, *, where: str, lead: tuple, image_size: tuple[int, int], action_bound: float | None
 ) -> None:
-    """Raises StepError naming episode `episode`, step `t` and the field unless `step` (a nested dict in the
-    record layout above, depth already uint16 mm) matches the schema: shapes and dtypes, finite values,
-    pinhole intrinsics, rigid cam_to_base with an orthonormal rotation, a unit EE quaternion, depth within
-    uint16 millimetres, actions in [-action_bound, action_bound] (None: any finite action, e.g. a
-    real robot's own action space), a 1-D finite simulator state."""
-    where = f"episode {episode}, step {t}"
+    """The checks of `validate_step` on a step, or on a whole episode at once (`lead` = (T,): every array has a
+    leading time axis)."""
     h, w = image_size
     obs = step.get("observation")
     if not isinstance(obs, Mapping):
@@ -91,29 +88,68 @@ def validate_step(
         c = obs.get(cam)
         if not isinstance(c, Mapping):
             _fail(where, f"observation/{cam}", "is missing (every step needs all three cameras)")
-        _check_array(where, f"observation/{cam}/rgb", c.get("rgb"), (h, w, 3), np.uint8)
-        _check_array(where, f"observation/{cam}/depth", c.get("depth"), (h, w), np.uint16)
-        k = _check_array(where, f"observation/{cam}/intrinsics", c.get("intrinsics"), (3, 3), np.float32)
-        pose = _check_array(where, f"observation/{cam}/cam_to_base", c.get("cam_to_base"), (4, 4), np.float32)
+        _check_array(where, f"observation/{cam}/rgb", c.get("rgb"), (*lead, h, w, 3), np.uint8)
+        _check_array(where, f"observation/{cam}/depth", c.get("depth"), (*lead, h, w), np.uint16)
+        k = _check_array(where, f"observation/{cam}/intrinsics", c.get("intrinsics"), (*lead, 3, 3), np.float32)
+        pose = _check_array(where, f"observation/{cam}/cam_to_base", c.get("cam_to_base"), (*lead, 4, 4), np.float32)
         try:
             geo.validate_calibration(k, pose, atol=ROTATION_ATOL)
         except ValueError as e:
             raise StepError(f"{where}: camera {cam}: {e}") from None
-    _check_array(where, "observation/ee_pos", obs.get("ee_pos"), (3,), np.float32)
-    quat = _check_array(where, "observation/ee_quat", obs.get("ee_quat"), (4,), np.float32)
-    if abs(float(np.linalg.norm(quat)) - 1.0) > ROTATION_ATOL:
-        _fail(where, "observation/ee_quat", f"has norm {np.linalg.norm(quat):.4f}, expected a unit quaternion (wxyz)")
-    _check_array(where, "observation/joint_pos", obs.get("joint_pos"), (7,), np.float32)
-    _check_array(where, "observation/gripper", obs.get("gripper"), (1,), np.float32)
-    action = _check_array(where, "action", step.get("action"), (ACTION_DIM,), np.float32)
+    _check_array(where, "observation/ee_pos", obs.get("ee_pos"), (*lead, 3), np.float32)
+    quat = _check_array(where, "observation/ee_quat", obs.get("ee_quat"), (*lead, 4), np.float32)
+    norm = np.linalg.norm(np.asarray(quat, np.float64), axis=-1)
+    if np.any(np.abs(norm - 1.0) > ROTATION_ATOL):
+        worst = float(norm.flat[np.argmax(np.abs(norm - 1.0))])
+        _fail(where, "observation/ee_quat", f"has norm {worst:.4f}, expected a unit quaternion (wxyz)")
+    _check_array(where, "observation/joint_pos", obs.get("joint_pos"), (*lead, 7), np.float32)
+    _check_array(where, "observation/gripper", obs.get("gripper"), (*lead, 1), np.float32)
+    action = _check_array(where, "action", step.get("action"), (*lead, ACTION_DIM), np.float32)
     if action_bound is not None and np.any(np.abs(action) > action_bound + 1e-6):
         _fail(where, "action", f"leaves [-{action_bound:g}, {action_bound:g}] (max |a| = {np.abs(action).max():.3f})")
     if not isinstance(step.get("language_instruction"), str) or not step["language_instruction"]:
         _fail(where, "language_instruction", "must be a non-empty string")
     sim = step.get("sim", {})
     for field in ("qpos", "qvel"):  # [nq] / [nv] of the episode's simulator; empty for real-robot data
-        x = sim.get(field, np.zeros(0, np.float32))
-        _check_array(where, f"sim/{field}", x, (np.size(x),), np.float32)
+        x = sim.get(field, np.zeros((*lead, 0), np.float32))
+        _check_array(where, f"sim/{field}", x, (*lead, np.shape(x)[-1] if np.ndim(x) else 1), np.float32)
+
+
+def validate_step(
+    step: Mapping, *, episode: int, t: int, image_size: tuple[int, int], action_bound: float | None = 1.0
+) -> None:
+    """Raises StepError naming episode `episode`, step `t` and the field unless `step` (a nested dict in the
+    record layout above, depth already uint16 mm) matches the schema: shapes and dtypes, finite values,
+    pinhole intrinsics, rigid cam_to_base with an orthonormal rotation, a unit EE quaternion, depth within
+    uint16 millimetres, actions in [-action_bound, action_bound] (None: any finite action, e.g. a
+    real robot's own action space), a 1-D finite simulator state."""
+    _validate(step, where=f"episode {episode}, step {t}", lead=(), image_size=image_size, action_bound=action_bound)
+
+
+def validate_episode(
+    episode: Mapping, *, episode_id: int, image_size: tuple[int, int], action_bound: float | None = 1.0
+) -> None:
+    """`validate_step` on every step of an episode (arrays with a leading time axis T, one
+    `language_instruction`), vectorised over T; a failure is reported for the first bad step, by name."""
+    steps = np.shape(episode.get("action"))[:1]
+    if steps in ((), (0,)):
+        raise StepError(f"episode {episode_id}: has no steps (`action` has shape {np.shape(episode.get('action'))})")
+    for key, value in flatten({k: v for k, v in episode.items() if k != "language_instruction"}).items():
+        if np.shape(value)[:1] != steps:
+            raise StepError(f"episode {episode_id}: field `{key}` has {np.shape(value)[:1]} steps, not {steps[0]}")
+    try:
+        _validate(episode, where=f"episode {episode_id}", lead=steps, image_size=image_size, action_bound=action_bound)
+    except StepError:
+        for t in range(steps[0]):  # locate the first bad step: its own check raises, naming it
+            step = _at_step(episode, t)
+            validate_step(step, episode=episode_id, t=t, image_size=image_size, action_bound=action_bound)
+        raise
+
+
+def _at_step(tree: Mapping, t: int) -> dict:
+    """Step t of an episode tree (arrays [T, ...] -> [...]; strings, e.g. the instruction, kept)."""
+    return {k: _at_step(v, t) if isinstance(v, Mapping) else v if isinstance(v, str) else np.asarray(v)[t]
+            for k, v in tree.items()}  # fmt: skip
 
 
 def check_depth_m(depth_m: np.ndarray, *, where: str) -> None:

@@ -17,6 +17,7 @@ import argparse
 import functools
 import json
 import logging
+import os
 import pathlib
 import time
 
@@ -34,6 +35,7 @@ from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
 CHUNK_STEPS = 50  # control steps per device call; the host stops a batch once every env has succeeded
+MAX_WORKERS = 16  # encoding processes (about 2 ms of CPU per 3-camera step at 128²)
 
 
 @functools.lru_cache(maxsize=4)
@@ -85,9 +87,11 @@ def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
 def collect(
     tasks: list[str], episodes_per_task: int, camera_jitter: str, out: str | pathlib.Path, *, image_size: int = 128,
     batch: int = 32, seed: int = 0, max_attempts: int = 3, rerender_views: int = 0, progress: bool = True,
+    workers: int | None = None,
 ) -> dict:  # fmt: skip
     """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
-    the collection summary (also written to OUT/collection.json)."""
+    the collection summary (also written to OUT/collection.json). `workers`: processes encoding the episodes
+    (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core)."""
     no_expert = sorted(set(tasks) & set(missing_experts()))
     if no_expert:
         log.warning("no scripted expert for %s: skipped (listed under `no_expert` in collection.json)", no_expert)
@@ -97,7 +101,16 @@ def collect(
     if camera_jitter not in rig.JITTER:
         raise ValueError(f"--camera-jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}")
     out = pathlib.Path(out)
-    writer = DatasetWriter(out, image_size=(image_size, image_size))
+    if workers is None:
+        workers = min(max((os.cpu_count() or 1) - 1, 1), MAX_WORKERS)
+    with DatasetWriter(out, image_size=(image_size, image_size), workers=workers) as writer:
+        # leaving early (an error, Ctrl-C) still commits every episode encoded so far: a re-run resumes there
+        return _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
+                        rerender_views, progress, no_expert)  # fmt: skip
+
+
+def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
+             rerender_views, progress, no_expert) -> dict:  # fmt: skip
     summary_path = out / "_staging" / "attempts.json"
     attempts = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     successes: dict[str, int] = {t: 0 for t in tasks}
@@ -201,11 +214,13 @@ def main(argv=None) -> dict:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-attempts", type=int, default=3, help="attempts per task, as a multiple of N")
     parser.add_argument("--rerender-views", type=int, default=0, help="extra jittered viewpoints per demo")
+    parser.add_argument("--workers", type=int, default=None, help="encoding processes (default: spare CPU cores)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     summary = collect(
         resolve_tasks(args.tasks), args.episodes_per_task, args.camera_jitter, args.out, image_size=args.image_size,
         batch=args.batch, seed=args.seed, max_attempts=args.max_attempts, rerender_views=args.rerender_views,
+        workers=args.workers,
     )  # fmt: skip
     print(json.dumps({k: v for k, v in summary.items() if k != "tasks"}, indent=1))
     return summary

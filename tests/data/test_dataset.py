@@ -11,6 +11,7 @@ from pointmap_jax.data import normalize as norm
 from pointmap_jax.data import schema
 from pointmap_jax.data.dataset import DatasetWriter, DemoDataset
 from pointmap_jax.data.stats import check_outliers, dataset_stats
+from pointmap_jax.paths import flatten
 
 SIZE = (6, 8)
 
@@ -141,7 +142,26 @@ def test_a_bad_step_is_refused_naming_it(tmp_path, field, corrupt, message):
     with pytest.raises(schema.StepError, match=message):
         writer.add_episode(bad, {"seed": 1})
     assert len(writer.staged()) == 1  # nothing of the bad episode was written
-    assert sorted(p.name for p in writer.staging.glob("episode_*")) == ["episode_000000.json", "episode_000000.npz"]
+    assert sorted(p.name for p in writer.staging.glob("episode_*")) == [
+        "episode_000000.array_record", "episode_000000.index.npz", "episode_000000.json"]
+
+
+def test_worker_processes_write_the_same_dataset(written, tmp_path):
+    root, episodes = written
+    writer = DatasetWriter(tmp_path, image_size=SIZE, workers=1)
+    for i, ep in enumerate(episodes):
+        assert writer.add_episode(ep, {"seed": [0, i], "success": True, "scene": {"task": "OpenDrawer"}}) == i
+    writer.flush()
+    assert [m["episode_id"] for m in writer.staged()] == [0, 1]
+    version_dir = writer.finalize()
+    assert [p.name for p in version_dir.glob("*.array_record-*")] == ["kitchen_demos-train.array_record-00000-of-00001"]
+    got, want = DemoDataset(version_dir, horizon=2), DemoDataset(root, horizon=2)
+    assert len(got) == len(want) == 11 and got.episodes == want.episodes
+    for i in range(len(want)):  # (the bytes differ: a proto map's order follows each process's string hashing)
+        flat_got, flat_want = flatten(got.record(i)), flatten(want.record(i))
+        assert flat_got.keys() == flat_want.keys()
+        for key, value in flat_want.items():
+            assert np.array_equal(flat_got[key], value), (i, key)
 
 
 def test_float_depth_checks_before_quantisation():
@@ -155,7 +175,10 @@ def test_float_depth_checks_before_quantisation():
 def test_staged_episodes_survive_an_interruption(tmp_path):
     rng = np.random.default_rng(2)
     DatasetWriter(tmp_path, image_size=SIZE).add_episode(_episode(rng, 2), {"seed": 7})
+    (tmp_path / "_staging" / "episode_000001.array_record.tmp").write_bytes(b"cut off mid-write")
+    (tmp_path / "_staging" / "episode_000001.index.npz").write_bytes(b"no JSON: never committed")
     resumed = DatasetWriter(tmp_path, image_size=SIZE)  # a new process picking the collection up
+    assert sorted(p.name for p in resumed.staging.glob("episode_000001*")) == []  # the uncommitted parts are gone
     assert [m["seed"] for m in resumed.staged()] == [7]
     assert resumed.add_episode(_episode(rng, 2), {"seed": 8}) == 1
     with pytest.raises(ValueError, match="was started with"):
