@@ -4,9 +4,12 @@ part of it, with wall time, dataset size and per-task expert success during coll
     python -m benchmarks.collect_bench [--tasks all] [--episodes-per-task 50] [--batch 256] --out /tmp/kitchen_h50
 
 The dataset itself is written to --out (not into the record); the record keeps `collection.json`'s summary.
+Re-running the command on the same --out resumes an interrupted collection; `wall_s` then sums the completed
+batches of every run (`resumed_wall_s`: the part before the last resume).
 """
 
 import argparse
+import logging
 
 from benchmarks.record import write_record
 from pointmap_jax.eval.tables import resolve_tasks
@@ -22,6 +25,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     summary = collect(resolve_tasks(args.tasks), args.episodes_per_task, args.camera_jitter, args.out,
                       image_size=args.image_size, batch=args.batch, progress=False)  # fmt: skip
     path = write_record("collect_bench", {"batch": args.batch, **summary})

@@ -10,7 +10,8 @@ seeds up to `--max-attempts` x N per task. Re-running the same command resumes a
 (staged episodes are kept; attempts continue from the last seed). `--rerender-views K` adds K copies of every
 demo seen from freshly jittered third-person cameras (viewpoint augmentation at collection time).
 Training-distribution settings: "seen" palettes and object instance split "A". Writes `collection.json`
-(per-task attempts, successes and the expert success rate, wall time) next to the dataset.
+(per-task attempts, successes and the expert success rate, wall time summed over resumed runs) next to the
+dataset.
 """
 
 import argparse
@@ -111,8 +112,10 @@ def collect(
 
 def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
              rerender_views, progress, no_expert) -> dict:  # fmt: skip
-    summary_path = out / "_staging" / "attempts.json"
-    attempts = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    # progress of earlier, interrupted runs: attempts per task and the wall time of their completed batches
+    progress_path = out / "_staging" / "progress.json"
+    earlier = json.loads(progress_path.read_text()) if progress_path.exists() else {"attempts": {}, "wall_s": 0.0}
+    attempts, earlier_wall_s = earlier["attempts"], earlier["wall_s"]
     successes: dict[str, int] = {t: 0 for t in tasks}
     for meta in writer.staged():
         if meta["scene"]["task"] in successes and meta.get("view", 0) == 0:
@@ -176,7 +179,10 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 bar.update(1)
             for t, k in used.items():
                 attempts[t] = attempts.get(t, 0) + k
-            summary_path.write_text(json.dumps(attempts))
+            wall_s = earlier_wall_s + time.perf_counter() - start
+            progress_path.write_text(json.dumps({"attempts": attempts, "wall_s": wall_s}))
+            log.info("%s: %d demos of %d, %.0f s", "/".join(family_tasks), sum(successes.values()),
+                     len(tasks) * episodes_per_task, wall_s)  # fmt: skip
             bar.set_postfix(expert_success=f"{sum(successes.values()) / max(sum(attempts.values()), 1):.2f}")
     bar.close()
     short = {t: successes[t] for t in tasks if successes[t] < episodes_per_task}
@@ -189,7 +195,8 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     summary = {
         "tasks": per_task, "episodes_per_task": episodes_per_task, "camera_jitter": camera_jitter,
         "image_size": image_size,
-        "rerender_views": rerender_views, "seed": seed, "wall_s": time.perf_counter() - start,
+        "rerender_views": rerender_views, "seed": seed, "wall_s": earlier_wall_s + time.perf_counter() - start,
+        "resumed_wall_s": earlier_wall_s,
         "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
         "short": short, "no_expert": no_expert, "num_episodes": None, "num_steps": None,
         "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,

@@ -42,6 +42,7 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
     monkeypatch.undo()
     summary = collect_mod.collect(["CloseDrawer"], 1, "low", out, image_size=32, batch=2, progress=False)
     assert summary["tasks"]["CloseDrawer"] == {"attempts": 1, "successes": 1, "success_rate": 1.0}  # no re-run
+    assert 0 < summary["resumed_wall_s"] <= summary["wall_s"]  # the first run's batch counts in the wall time
     assert json.loads((out / "collection.json").read_text())["short"] == {}
     ds = DemoDataset(out, horizon=4)
     assert [e["seed"] for e in ds.episodes] == [staged[0]["seed"]]
