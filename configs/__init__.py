@@ -156,6 +156,21 @@ def pi05_kitchen_pointmap() -> TrainConfig:
 
 
 @register
+def pi05_kitchen_pointmap_rerender() -> TrainConfig:
+    """pi05_kitchen_pointmap with online viewpoint augmentation: half the samples of every batch are rendered
+    again from their stored simulator state with third-person cameras drawn at `high` jitter (twice the spread
+    of the demos' `low` jitter); the wrist camera is kept.
+
+    Command: `python train.py pi05_kitchen_pointmap_rerender --exp-name run1`. Hardware: 1 H100 80 GB; the
+    re-rendering runs on the same device from the loader's threads. Not a paper setting: no expected result.
+    """
+    config = _paper_pi05("pi05_kitchen_pointmap_rerender", POINTMAP_EE)
+    return dataclasses.replace(
+        config, data=dataclasses.replace(config.data, rerender_online=0.5, rerender_jitter="high")
+    )
+
+
+@register
 def pi05_kitchen_ocvla() -> TrainConfig:
     """OC-VLA baseline: RGB pi0.5 with delta actions expressed in the left third-person camera's frame.
 

@@ -230,7 +230,8 @@ class DemoDataset:
 
     A sample: `cameras` {name: {rgb uint8 [H, W, 3], depth float32 [H, W] m (0 = invalid), intrinsics [3, 3],
     cam_to_base [4, 4]}}, `state` [8], `ee_pos` [3], `actions` [horizon, 7] (steps t..t+horizon-1 of the
-    episode, padded with its last action), `action_is_pad` [horizon] bool, `prompt` str, `episode_id`, `step`;
+    episode, padded with its last action), `action_is_pad` [horizon] bool, `prompt` str, `episode_id`, `step`,
+    `sim` {qpos [nq], qvel [nv]} (the simulator state that re-renders the step; empty for real-robot data);
     with `tokenize(prompt, state) -> (ids [L], mask [L])` (e.g. a tokenizer with pi0.5's discretised state), also
     `tokenized_prompt` / `tokenized_prompt_mask`.
     """
@@ -293,6 +294,7 @@ class DemoDataset:
         sample = {
             "cameras": cameras, "state": self.index["state"][i], "ee_pos": obs["ee_pos"], "actions": actions,
             "action_is_pad": is_pad, "prompt": prompt, "episode_id": int(rec["episode_id"]), "step": int(rec["step"]),
+            "sim": rec["sim"],
         }  # fmt: skip
         if self.tokenize is not None:
             sample["tokenized_prompt"], sample["tokenized_prompt_mask"] = self.tokenize(prompt, sample["state"])

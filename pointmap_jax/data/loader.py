@@ -3,7 +3,7 @@ exactly the batches an uninterrupted run would; each process materialises only i
 batch (multi-host). Samples become the model's flat batch dict (image slots, raw calibration, normalised and
 padded state/actions); images stay uint8 until the jitted step."""
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -91,21 +91,35 @@ def to_model_batch(
 
 
 class Loader:
-    """`batch(step)` -> this process's share of global batch `step` (flat batch dict)."""
+    """`batch(step)` -> this process's share of global batch `step` (flat batch dict).
+
+    `augment_samples`: applied to a batch's samples before they are stacked, e.g. `sim.rerender.OnlineRerender`;
+    each sample then carries `batch_step` and `batch_slot` (its position in the global batch) so that the
+    augmentation can be a pure function of (seed, step) as the batch is."""
 
     def __init__(
-        self, dataset, *, global_batch: int, seed: int, process_index: int = 0, process_count: int = 1, **transform
-    ) -> None:
+        self, dataset, *, global_batch: int, seed: int, process_index: int = 0, process_count: int = 1,
+        augment_samples: Callable[[list[dict]], list[dict]] | None = None, **transform,
+    ) -> None:  # fmt: skip
         if global_batch % process_count:
             raise ValueError(f"global batch {global_batch} is not divisible by the process count {process_count}.")
-        self.dataset, self.transform = dataset, transform
+        self.dataset, self.transform, self.augment_samples = dataset, transform, augment_samples
         self.sampler = DeterministicSampler(len(dataset), global_batch, seed)
         local = global_batch // process_count
         self.local_slice = slice(process_index * local, (process_index + 1) * local)
 
+    def _sample(self, step: int, j: int) -> dict:
+        """Sample j of this process's share of batch `step`."""
+        sample = self.dataset[int(self.sampler.indices(step)[self.local_slice][j])]
+        return {**sample, "batch_step": step, "batch_slot": self.local_slice.start + j}
+
+    def _stack(self, samples: list[dict]) -> dict[str, np.ndarray]:
+        if self.augment_samples is not None:
+            samples = self.augment_samples(samples)
+        return to_model_batch(samples, **self.transform)
+
     def batch(self, step: int) -> dict[str, np.ndarray]:
-        indices = self.sampler.indices(step)[self.local_slice]
-        return to_model_batch([self.dataset[int(i)] for i in indices], **self.transform)
+        return self._stack([self._sample(step, j) for j in range(self.local_slice.stop - self.local_slice.start)])
 
     def iterate(self, start_step: int, end_step: int, *, num_threads: int = 8, prefetch: int = 2):
         """Batches start_step .. end_step - 1 in order, read by grain with `num_threads` threads and `prefetch`
@@ -116,11 +130,9 @@ class Loader:
         local = self.local_slice.stop - self.local_slice.start
         offset = start_step * local
 
-        def sample(position: int) -> dict:
-            step, j = divmod(offset + position, local)
-            return self.dataset[int(self.sampler.indices(step)[self.local_slice][j])]
-
-        samples = grain.MapDataset.range((end_step - start_step) * local).map(sample)
-        batches = samples.batch(local, batch_fn=lambda xs: to_model_batch(xs, **self.transform))
+        samples = grain.MapDataset.range((end_step - start_step) * local).map(
+            lambda position: self._sample(*divmod(offset + position, local))
+        )
+        batches = samples.batch(local, batch_fn=self._stack)
         options = grain.ReadOptions(num_threads=num_threads, prefetch_buffer_size=prefetch * local)
         return iter(batches.to_iter_dataset(options))

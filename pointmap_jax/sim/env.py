@@ -222,12 +222,22 @@ class KitchenEnv:
             data = data.replace(qvel=jnp.asarray(qvel, jnp.float32))
         return state.replace(data=data)
 
-    def observe(self, state: EnvState) -> dict:
-        """Observation of `state`, rendered from its qpos (see `pose_from_qpos`)."""
+    def observe(self, state: EnvState, cameras: tuple[str, ...] | None = None) -> dict:
+        """Observation of `state`, rendered from its qpos (see `pose_from_qpos`); `cameras`: the ones to render
+        (default all of `self.cameras`)."""
+        cameras = self.cameras if cameras is None else tuple(cameras)
+        unknown = sorted(set(cameras) - set(self.cameras))
+        if unknown:
+            raise ValueError(f"cameras {unknown} are not in this env's {self.cameras}.")
         state = self.pose_from_qpos(state)
         d, size = state.data, self.image_size
         pos, rot, base_from_world = self.camera_world_poses(state)
-        fovy = jnp.asarray([rig.FOVY_DEG[c] for c in self.cameras])
+        world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
+        cam_to_base = geo.compose(base_from_world[None], world_from_cam)
+        if cameras != self.cameras:  # (all cameras: no gather, the program that rendered the stored demos)
+            chosen = np.asarray([self.cameras.index(c) for c in cameras])
+            pos, rot, cam_to_base = pos[chosen], rot[chosen], cam_to_base[chosen]
+        fovy = jnp.asarray([rig.FOVY_DEG[c] for c in cameras])
         rgba, geom_size = self.episode_rgba(state), self.model(state).geom_size
         rgb, depth, _ = jax.vmap(
             lambda p, r, f: render(
@@ -235,14 +245,12 @@ class KitchenEnv:
             )
         )(pos, rot, fovy)
         depth = jnp.where(depth <= rig.MAX_DEPTH_M, depth, 0.0)
-        world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
-        cam_to_base = geo.compose(base_from_world[None], world_from_cam)
         ee_pos, ee_rot = ee_pose_in_base(d, self.arm)
         return {
-            "images": {c: rgb[i] for i, c in enumerate(self.cameras)},
-            "depth": {c: depth[i] for i, c in enumerate(self.cameras)},
-            "intrinsics": {c: jnp.asarray(geo.intrinsics_from_fovy(rig.FOVY_DEG[c], size, size)) for c in self.cameras},
-            "cam_to_base": {c: cam_to_base[i] for i, c in enumerate(self.cameras)},
+            "images": {c: rgb[i] for i, c in enumerate(cameras)},
+            "depth": {c: depth[i] for i, c in enumerate(cameras)},
+            "intrinsics": {c: jnp.asarray(geo.intrinsics_from_fovy(rig.FOVY_DEG[c], size, size)) for c in cameras},
+            "cam_to_base": {c: cam_to_base[i] for i, c in enumerate(cameras)},
             "ee_pos": ee_pos,
             "ee_quat": geo.mat_to_quat(ee_rot),
             "joint_pos": d.qpos[jnp.asarray(self.arm.qpos)],

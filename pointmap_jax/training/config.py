@@ -36,6 +36,9 @@ class DataConfig:
     deterministic in-memory generator of calibrated RGB-D scenes with a learnable action signal (benchmarks).
     `tokenizer`: PaliGemma's SentencePiece model for the instructions (None: `WordHashTokenizer`, for debug
     runs). `augment`: openpi-style RGB augmentation with geometry-consistent depth crops, on device.
+    `rerender_online`: the probability that a training sample's third-person cameras are rendered again from its
+    stored simulator state with poses freshly drawn at `rerender_jitter` (viewpoint augmentation, simulated
+    kitchen data only; `sim.rerender.OnlineRerender`); `collect.rerender_views` does the same once, offline.
     """
 
     kind: Literal["synthetic", "rlds"] = "synthetic"
@@ -49,6 +52,8 @@ class DataConfig:
     collect: CollectRecipe | None = None
     tokenizer: str | None = None
     augment: bool = False
+    rerender_online: float = 0.0
+    rerender_jitter: str = "low"
     loader_threads: int = 8  # grain read threads (decoding PNG / zlib records)
     seed: int = 0
 

@@ -63,6 +63,11 @@ def validate(config: TrainConfig) -> None:
             )
         if data.tokenizer is not None and not pathlib.Path(data.tokenizer).is_file():
             raise FileNotFoundError(f"Tokenizer {data.tokenizer} not found (PaliGemma's paligemma_tokenizer.model).")
+    if not 0.0 <= data.rerender_online <= 1.0:
+        raise ValueError(f"data.rerender_online is a probability in [0, 1], got {data.rerender_online}.")
+    if data.rerender_online and data.kind != "rlds":
+        raise ValueError("data.rerender_online re-renders stored simulator states: it needs data.kind='rlds' "
+                         "(kitchen demos from the collector); set it to 0 for synthetic data.")  # fmt: skip
     if data.norm_stats is not None and not pathlib.Path(data.norm_stats).is_file():
         raise FileNotFoundError(
             f"Normalisation stats {data.norm_stats} not found; compute them with "
@@ -118,6 +123,18 @@ def make_dataset(config: TrainConfig):
     return dataset, stats
 
 
+def _online_rerender(config: TrainConfig, dataset):
+    """The loader's viewpoint augmentation (`data.rerender_online`), or None."""
+    if not config.data.rerender_online:
+        return None
+    from pointmap_jax.sim.rerender import OnlineRerender  # the simulator is imported only when it renders
+
+    return OnlineRerender(
+        dataset.episodes, probability=config.data.rerender_online, jitter=config.data.rerender_jitter,
+        seed=config.seed,
+    )  # fmt: skip
+
+
 def _camera_views_png(batch: dict, model: Pi0, path: pathlib.Path) -> None:
     """First batch's camera views (up to 4 examples): RGB row, and the pointmap as a colour image."""
     from PIL import Image
@@ -150,6 +167,7 @@ def train(config: TrainConfig) -> list[dict]:
         process_count=jax.process_count(), camera_slots=config.data.camera_slots, stats=stats,
         quantile=config.model.pi05, action_dim=config.model.action_dim,
         action_frame_camera=config.data.action_frame_camera if config.data.action_frame == "camera" else None,
+        augment_samples=_online_rerender(config, dataset),
     )  # fmt: skip
 
     with jax.set_mesh(mesh):

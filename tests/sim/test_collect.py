@@ -1,6 +1,6 @@
 """Collected demonstrations: the collector end to end (with an interruption and resume), the physical sanity of
 stored calibration (counter-top pixels land at the counter's height), and viewpoint re-rendering from the
-stored simulator state."""
+stored simulator state, offline and in the training loader."""
 
 import functools
 import json
@@ -11,13 +11,17 @@ import numpy as np
 import pytest
 
 from pointmap_jax import geometry as geo
+from pointmap_jax.data import normalize as norm
 from pointmap_jax.data import schema
 from pointmap_jax.data.dataset import DatasetWriter, DemoDataset
+from pointmap_jax.data.loader import Loader
+from pointmap_jax.models.tokenizer import WordHashTokenizer
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import collect as collect_mod
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim.renderer import render
-from pointmap_jax.sim.rerender import family_env, jittered_poses, rerender_episode
+from pointmap_jax.sim.rerender import OnlineRerender, family_env, jittered_poses, rerender_episode
+from pointmap_jax.training.config import KITCHEN_CAMERA_SLOTS
 
 DEBUG_DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "kitchen_debug"
 COUNTER_GEOMS = ("counter_left", "counter_right", "counter_sink_front")
@@ -124,3 +128,57 @@ def test_rerendering_from_a_jittered_pose_shows_the_same_scene_differently(demos
         assert np.abs(np.asarray(points)[top][:, 2] - (fx.COUNTER_TOP_M - rig.MOUNT_HEIGHT_M)).max() < 5e-3
     # the wrist camera rides on the hand: unchanged by moving the third-person cameras
     assert np.array_equal(moved["wrist"]["rgb"][0], record["observation"]["wrist"]["rgb"])
+
+
+def test_online_rerendering_gives_the_sampled_steps_fresh_views(demos):
+    """OnlineRerender against the whole-episode re-renderer (itself checked against the stored frames): each
+    chosen sample shows its step from the poses drawn for its (step, slot); the wrist camera is kept."""
+    meta = demos.episodes[0]
+    t = meta["num_steps"] // 2
+    sample = demos[meta["first_record"] + t]
+    samples = [{**sample, "batch_step": 7, "batch_slot": j} for j in (0, 1)]  # the same step in two slots
+    never = OnlineRerender(demos.episodes, probability=0.0, jitter="high", seed=3)
+    assert all(a is b for a, b in zip(never(samples), samples, strict=True))
+    always = OnlineRerender(demos.episodes, probability=1.0, jitter="high", seed=3, chunk=4)
+    out = always(samples)
+    chosen, poses = always.draw(7, np.asarray([0, 1]))
+    assert chosen.all() and np.abs(poses[0, :, :3, 3] - poses[1, :, :3, 3]).max() > 0.01
+    for j in range(2):
+        want = rerender_episode(demos, meta["episode_id"], poses[j])
+        got = out[j]["cameras"]
+        assert got["wrist"] is sample["cameras"]["wrist"]
+        for cam in rig.THIRD_PERSON:
+            depth_mm = schema.depth_to_mm(got[cam]["depth"])
+            assert np.abs(depth_mm.astype(int) - want[cam]["depth"][t]).max() <= 1, cam
+            assert np.abs(got[cam]["rgb"].astype(int) - want[cam]["rgb"][t]).max() <= 1, cam
+            np.testing.assert_allclose(got[cam]["cam_to_base"], want[cam]["cam_to_base"][t], atol=1e-6)
+            np.testing.assert_array_equal(got[cam]["intrinsics"], want[cam]["intrinsics"][t])
+            assert (got[cam]["depth"] != sample["cameras"][cam]["depth"]).mean() > 0.2, cam
+    again = always(samples)  # a pure function of (seed, step, slot)
+    assert all(np.array_equal(a["cameras"][c]["rgb"], b["cameras"][c]["rgb"]) for a, b in zip(again, out, strict=True)
+               for c in rig.THIRD_PERSON)  # fmt: skip
+    with pytest.raises(ValueError, match="no simulator scene"):
+        OnlineRerender([{"episode_id": 0}], probability=0.5, jitter="low", seed=0)
+
+
+def test_loader_rerenders_the_drawn_slots_of_each_batch(demos):
+    words = WordHashTokenizer(16)
+    dataset = DemoDataset(DEBUG_DATA, horizon=10, tokenize=lambda prompt, state: words.tokenize(prompt))
+    index = dataset.index
+    stats = {"state": norm.compute_stats(index["state"]), "actions": norm.compute_stats(index["action"])}
+    rerender = OnlineRerender(dataset.episodes, probability=0.5, jitter="low", seed=1, chunk=4)
+    kw = dict(global_batch=4, seed=2, camera_slots=KITCHEN_CAMERA_SLOTS, stats=stats, quantile=True, action_dim=8)
+    plain, augmented = Loader(dataset, **kw), Loader(dataset, augment_samples=rerender, **kw)
+    iterated = list(augmented.iterate(0, 3, num_threads=2))
+    seen = set()
+    for step in range(3):
+        batch, reference = augmented.batch(step), plain.batch(step)
+        assert all(np.array_equal(batch[k], iterated[step][k]) for k in batch)  # grain's batches are the same
+        chosen, _ = rerender.draw(step, np.arange(4))
+        seen |= set(chosen.tolist())
+        for slot in ("base_0_rgb", "right_wrist_0_rgb"):  # the third-person cameras
+            differs = (batch[f"image/{slot}"] != reference[f"image/{slot}"]).any(axis=(1, 2, 3))
+            np.testing.assert_array_equal(differs, chosen)
+        np.testing.assert_array_equal(batch["image/left_wrist_0_rgb"], reference["image/left_wrist_0_rgb"])
+        np.testing.assert_array_equal(batch["actions"], reference["actions"])
+    assert seen == {False, True}

@@ -13,7 +13,8 @@ import configs
 from pointmap_jax.models import openpi_io
 from pointmap_jax.training import cli
 from pointmap_jax.training.checkpoints import read_assets
-from pointmap_jax.training.train_loop import TrainingError, train
+from pointmap_jax.training.config import DataConfig
+from pointmap_jax.training.train_loop import TrainingError, _online_rerender, make_dataset, train
 
 
 def _debug(tmp_path, **overrides):
@@ -142,3 +143,16 @@ def test_train_py_runs_as_a_script(tmp_path):
     assert (tmp_path / "debug" / "cli" / "2" / "params").is_dir(), out.stderr[-2000:]
     lines = (tmp_path / "debug" / "cli" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(x)["step"] for x in lines] == [1, 2]
+
+
+def test_online_rerendering_comes_from_the_data_config(tmp_path):
+    debug = configs.get_config("debug")
+    config = _debug(tmp_path, data=dataclasses.replace(debug.data, rerender_online=0.25, rerender_jitter="high"))
+    dataset, _ = make_dataset(config)
+    rerender = _online_rerender(config, dataset)
+    assert (rerender.probability, rerender.jitter, rerender.seed) == (0.25, "high", config.seed)
+    assert _online_rerender(_debug(tmp_path), dataset) is None
+    with pytest.raises(ValueError, match=r"needs data\.kind='rlds'"):
+        train(_debug(tmp_path, data=DataConfig(kind="synthetic", rerender_online=0.5)))
+    with pytest.raises(ValueError, match=r"probability in \[0, 1\]"):
+        train(_debug(tmp_path, data=dataclasses.replace(debug.data, rerender_online=2.0)))
