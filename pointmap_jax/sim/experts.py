@@ -179,16 +179,38 @@ def _faucet_off(h, data, variant):
     )
 
 
+LEVER_LENGTH_M, LEVER_HALF_THICKNESS_M = 0.12, 0.008  # the water lever's arm (fixtures.sink), from its hinge
+FINGER_HALF_WIDTH_M = 0.012  # the closed fingers' half width across their face, plus a little clearance
+FAUCET_PITCH = 0.5
+
+
 @register("TurnOnSinkFaucet")
 def _faucet_on(h, data, variant):
-    tip = _site(h, data, "sink_lever_site")
+    """Lift the lever by its tip's bottom edge, which rides up the closed fingers' upper face (the fingers 45 deg
+    down towards the faucet, a ramp under the tip): the hand rises along the tip's arc to 0.5 rad.
+
+    A pinch of the lever's 18 mm sides slid up them at 0.21-0.24 rad of the 0.40 needed, and with the fingers
+    straight forward (a flat face under the lever) the IK did not reach the faucet from the reset pose."""
+    hinge = jnp.asarray(h["site_pos"]["sink_lever_site"]) + _v(0.10, 0, 0)  # the site is 0.10 m out on the arm
+    rot = hand_rotation(FAUCET_PITCH, 0.0)
+    face_normal, fingers = rot[:, 0], rot[:, 2]  # the fingers' upper face faces up and towards the faucet
+
+    def tcp(angle, lower=0.0):
+        """The TCP with the tip's bottom edge (at lever `angle`) on the fingers' face, 1 cm up from the TCP."""
+        along = jnp.stack([-jnp.cos(angle), 0.0, jnp.sin(angle)])
+        up = jnp.stack([jnp.sin(angle), 0.0, jnp.cos(angle)])
+        edge = hinge + LEVER_LENGTH_M * along - LEVER_HALF_THICKNESS_M * up
+        return edge - FINGER_HALF_WIDTH_M * face_normal + 0.01 * fingers - _v(0, 0, lower)
+
+    # 5 mm under the tip: the fingertips stay clear of the spout arm 4 cm below the lever
+    start = tcp(0.0, lower=0.005)
+    lift = [(tcp(a), CLOSE, 0.0, 0.006, 40, 0.25) for a in (0.1, 0.2, 0.3, 0.4, 0.5)]
     return waypoints(
-        (tip + _v(0, 0, 0.08), OPEN, 0.0, 0.01, 80),
-        (tip + _v(0, 0, 0.0), OPEN, 0.0, 0.006, 40),
-        (tip + _v(0, 0, 0.0), CLOSE, 0.0, 0.0, 12),
-        (tip + _v(0.02, 0, 0.08), CLOSE, 0.0, 0.01, 60, 0.25),
-        (tip + _v(0.02, 0, 0.08), OPEN, 0.0, 0.0, 8),
-        (tip + _v(-0.05, 0, 0.18), OPEN, 0.0, 0.02, 40),
+        (start + _v(-0.10, 0, -0.03), CLOSE, 0.0, 0.015, 80),
+        (start, CLOSE, 0.0, 0.006, 40, 0.3),
+        *lift,
+        (lift[-1][0] + _v(-0.12, 0, 0.0), CLOSE, 0.0, 0.02, 40),
+        pitch=FAUCET_PITCH,
     )
 
 

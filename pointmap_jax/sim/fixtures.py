@@ -10,7 +10,8 @@ writes into an `Mjcf` and names its parts `<fixture>_<part>`; joints follow Robo
 * microwave door: hinged at its left edge, opens with a negative angle (-pi/2 .. 0), damping 2,
   frictionloss 2; start and stop buttons are static boxes on the keypad.
 * sink: water lever (hinge about y, 0 .. 0.52 rad, positive lifts the lever's tip), spout yaw (hinge about
-  z, +-pi/2, negative = left); both damped 1 (RoboCasa: 10, on heavier parts), the lever held by friction.
+  z, +-pi/2, negative = left); both damped 1 (RoboCasa: 10, on heavier parts), the lever balanced on its
+  hinge and held by friction.
 * cooktop: four burners with place sites and one unlimited knob hinge (about z) per burner; damping 0.05 and
   frictionloss 0.02 (RoboCasa: damping 1), so that a parallel-jaw pinch can turn it.
 * coffee machine: static, a start button on the dispenser head, a receptacle site under the dispenser.
@@ -273,7 +274,9 @@ def sink(m: Mjcf, y: float) -> None:
     m.body("sink_lever", (fx, y, top + 0.21)).joint(
         "sink_lever_joint", "hinge", (0, 1, 0), range_=(0.0, 0.52), damping=1, frictionloss=0.5
     )
-    m.inertial(0.05, (1e-4, 1e-4, 1e-4), pos=(-0.05, 0, 0))
+    # Balanced on its hinge: MJX's friction loss is a soft constraint, so a gravity torque made the lever creep
+    # down (0.02 rad/s) and turn the water off by itself within 10 control steps.
+    m.inertial(0.05, (1e-4, 1e-4, 1e-4))
     m.box("sink_lever_arm", (-0.12, -0.009, -0.008), (0.0, 0.009, 0.008), "metal", "interactive")
     m.site("sink_lever_site", (-0.10, 0, 0))
     m.end()

@@ -88,6 +88,21 @@ def test_task_resets_steps_and_succeeds(env, fns, task):
     assert env.instruction(index, variant) in TASKS[task].instructions
 
 
+def test_the_water_lever_holds_while_the_arm_holds_still(env, fns):
+    """The lever is held by friction alone: MJX's friction loss is soft, and a gravity torque on the lever made it
+    creep down 0.02 rad/s, so TurnOffSinkFaucet (the lever drawn at 0.40-0.50 rad) solved itself."""
+    reset, step, _, success = fns
+    index = env.tasks.index("TurnOffSinkFaucet")
+    state = reset(jax.random.key(3), index)
+    lever = env.handles["qpos"]["sink_lever"]
+    start = float(state.data.qpos[lever])
+    hold = jnp.asarray([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    for _ in range(20):  # one second
+        state = step(state, hold)
+        assert not bool(success(state))
+    assert abs(float(state.data.qpos[lever]) - start) < 1e-3
+
+
 def test_reset_places_the_robot_at_the_task_fixture(env, fns):
     """The arm mount stands 0.20 m in front of the counter, aligned with the task's fixture (drawer: beside)."""
     reset = fns[0]
