@@ -141,7 +141,8 @@ def build_kitchen(
         bottoms = obj.add_objects(m)
         receptacles = m.roles["receptacle"]
         for name, geoms in bottoms.items():
-            supports = obj.SUPPORTS.get(name, tuple(m.roles["support"]))
+            # + the floor: an object knocked off (or squeezed through) its support must land, not fall forever
+            supports = (*obj.SUPPORTS.get(name, tuple(m.roles["support"])), "floor")
             pairs += [(g, s, 1.0) for g in geoms for s in supports]
             if name.startswith("obj_"):
                 pairs += [(g, r, 1.0) for g in geoms for r in receptacles]

@@ -339,6 +339,25 @@ def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
         assert np.linalg.norm(obj - ee) < 0.025, f"{category} is not between the pads ({obj} vs TCP {ee})"
 
 
+def test_a_dropped_object_lands_on_the_floor(objects_env, objects_fns):
+    """Objects touch only their supports, and the floor: one that leaves them (knocked off, or squeezed through
+    a counter slab by the fingers, as CPU traces showed) must come to rest on the floor, not fall forever."""
+    env = objects_env
+    reset, step, _, _ = objects_fns
+    state = reset(jax.random.key(0), env.tasks.index("PnPCounterToCabinet"))
+    variant = int(state.variant)
+    proxy = objects.PROXIES[int(env.handles["category_proxy"][variant])]
+    size = env.handles["category_sizes"][variant]
+    rest = size[2] if proxy == "box" else size[0]
+    qpos = _free_pos(env, state.data.qpos, f"obj_{proxy}", (0.30, env.spec.layout.sink_y - 0.5, 0.30))
+    state = state.replace(data=state.data.replace(qpos=qpos))
+    hold = jnp.asarray([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+    for _ in range(20):  # one second: 0.3 m of free fall takes 0.25 s
+        state = step(state, hold)
+    z = float(_target(env, state)[2])
+    assert rest - 0.005 < z < rest + 0.02, f"{proxy} at z {z:.3f}, resting height {rest:.3f}"
+
+
 def test_a_rolled_sphere_on_the_plate_still_counts(objects_env, objects_fns):
     """A sphere resting on the plate is on it whatever its orientation: its rotated bounding cube (up to sqrt(3) r
     below its lowest point) must not make the "in receptacle" check fail."""
