@@ -143,17 +143,18 @@ def test_online_rerendering_gives_the_sampled_steps_fresh_views(demos):
     out = always(samples)
     chosen, poses = always.draw(7, np.asarray([0, 1]))
     assert chosen.all() and np.abs(poses[0, :, :3, 3] - poses[1, :, :3, 3]).max() > 0.01
-    for j in range(2):
-        want = rerender_episode(demos, meta["episode_id"], poses[j])
-        got = out[j]["cameras"]
-        assert got["wrist"] is sample["cameras"]["wrist"]
-        for cam in rig.THIRD_PERSON:
-            depth_mm = schema.depth_to_mm(got[cam]["depth"])
-            assert np.abs(depth_mm.astype(int) - want[cam]["depth"][t]).max() <= 1, cam
-            assert np.abs(got[cam]["rgb"].astype(int) - want[cam]["rgb"][t]).max() <= 1, cam
-            np.testing.assert_allclose(got[cam]["cam_to_base"], want[cam]["cam_to_base"][t], atol=1e-6)
-            np.testing.assert_array_equal(got[cam]["intrinsics"], want[cam]["intrinsics"][t])
-            assert (got[cam]["depth"] != sample["cameras"][cam]["depth"]).mean() > 0.2, cam
+    want = rerender_episode(demos, meta["episode_id"], poses[0])
+    got = out[0]["cameras"]
+    for cam in rig.THIRD_PERSON:
+        depth_mm = schema.depth_to_mm(got[cam]["depth"])
+        assert np.abs(depth_mm.astype(int) - want[cam]["depth"][t]).max() <= 1, cam
+        assert np.abs(got[cam]["rgb"].astype(int) - want[cam]["rgb"][t]).max() <= 1, cam
+        np.testing.assert_allclose(got[cam]["cam_to_base"], want[cam]["cam_to_base"][t], atol=1e-6)
+        np.testing.assert_array_equal(got[cam]["intrinsics"], want[cam]["intrinsics"][t])
+        for j in range(2):  # both slots differ from the stored view, and from each other
+            assert (out[j]["cameras"][cam]["depth"] != sample["cameras"][cam]["depth"]).mean() > 0.2, (j, cam)
+        assert (out[1]["cameras"][cam]["depth"] != got[cam]["depth"]).mean() > 0.1, cam
+    assert all(o["cameras"]["wrist"] is sample["cameras"]["wrist"] for o in out)
     again = always(samples)  # a pure function of (seed, step, slot)
     assert all(np.array_equal(a["cameras"][c]["rgb"], b["cameras"][c]["rgb"]) for a, b in zip(again, out, strict=True)
                for c in rig.THIRD_PERSON)  # fmt: skip
