@@ -1,7 +1,7 @@
 """The step records of a demonstration dataset: their TFDS feature spec, and the encoding of one validated
 episode into its serialised step records (RGB as PNG, depth zlib-compressed) in an `array_record` file.
 
-Encoding is the expensive part of writing a dataset (about 2 ms per 3-camera step at 128²), so it runs in
+Encoding is the expensive part of writing a dataset (a few ms of CPU per 3-camera step at 128²), so it runs in
 worker processes while the collector keeps the accelerator busy. This module therefore imports neither JAX nor
 TensorFlow: a spawned worker loads numpy, PIL and tensorflow_datasets only and never touches the device.
 """

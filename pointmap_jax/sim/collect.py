@@ -36,7 +36,7 @@ from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
 CHUNK_STEPS = 50  # control steps per device call; the host stops a batch once every env has succeeded
-MAX_WORKERS = 16  # encoding processes (about 2 ms of CPU per 3-camera step at 128²)
+MAX_WORKERS = 16  # encoding processes (a few ms of CPU per 3-camera step at 128²)
 
 
 @functools.lru_cache(maxsize=4)

@@ -23,10 +23,13 @@ from pointmap_jax.sim.tasks import TASKS
 RENDER_BATCH = 64  # steps rendered per device call (one compiled shape; the last block is padded)
 
 
-@functools.lru_cache(maxsize=4)
-def _render_program(env: KitchenEnv):
+@functools.lru_cache(maxsize=8)
+def _render_program(env: KitchenEnv, cameras: tuple[str, ...] | None = None):
+    """jit(vmap): (task, variant, mount_pos, palette, camera_poses, qpos, qvel) -> `env.observe` of `cameras`."""
+
     def render_one(task, variant, mount_pos, palette, camera_poses, qpos, qvel):
-        return env.observe(env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel))
+        state = env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel)
+        return env.observe(state, cameras=cameras)
 
     return jax.jit(jax.vmap(render_one))
 
@@ -92,18 +95,6 @@ def rerender_episode(dataset, episode_id: int, camera_poses: np.ndarray | None =
     return render_episode(env, scene, qpos, qvel, camera_poses)
 
 
-@functools.lru_cache(maxsize=8)
-def _third_person_program(env: KitchenEnv):
-    """jit(vmap): (task, variant, mount_pos, palette, camera_poses, qpos) -> the third-person cameras' RGB-D."""
-
-    def render_one(task, variant, mount_pos, palette, camera_poses, qpos):
-        obs = env.observe(env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos),
-                          cameras=rig.THIRD_PERSON)  # fmt: skip
-        return {k: obs[k] for k in ("images", "depth", "intrinsics", "cam_to_base")}
-
-    return jax.jit(jax.vmap(render_one))
-
-
 @functools.partial(jax.jit, static_argnames="level")
 def _draw(seed: jax.Array, step: jax.Array, slots: jax.Array, level: str) -> tuple[jax.Array, jax.Array]:
     """Per slot of a global batch: a uniform [S] deciding re-rendering, and fresh camera poses [S, 2, 4, 4]."""
@@ -165,7 +156,7 @@ class OnlineRerender:
             groups.setdefault(key, []).append(int(i))
         for key, members in groups.items():
             env = family_env(*key)
-            program = _third_person_program(env)
+            program = _render_program(env, rig.THIRD_PERSON)
             for start in range(0, len(members), self.chunk):
                 block = members[start : start + self.chunk]
                 rows = block + [block[-1]] * (self.chunk - len(block))  # pad to the compiled block size
@@ -176,6 +167,7 @@ class OnlineRerender:
                     np.asarray([sc["mount_pos"] for sc in scenes], np.float32),
                     np.asarray([sc["palette"] for sc in scenes], np.int32),
                     poses[rows], np.stack([np.asarray(samples[i]["sim"]["qpos"], np.float32) for i in rows]),
+                    np.stack([np.asarray(samples[i]["sim"]["qvel"], np.float32) for i in rows]),
                 ))  # fmt: skip
                 for k, i in enumerate(block):
                     cameras = dict(samples[i]["cameras"])
@@ -188,5 +180,5 @@ class OnlineRerender:
                             "intrinsics": obs["intrinsics"][cam][k].astype(np.float32),
                             "cam_to_base": obs["cam_to_base"][cam][k].astype(np.float32),
                         }  # fmt: skip
-                    out[i] = {**samples[i], "cameras": cameras, "rerendered": True}
+                    out[i] = {**samples[i], "cameras": cameras}
         return out

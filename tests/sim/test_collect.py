@@ -162,7 +162,7 @@ def test_online_rerendering_gives_the_sampled_steps_fresh_views(demos):
         OnlineRerender([{"episode_id": 0}], probability=0.5, jitter="low", seed=0)
 
 
-def test_loader_rerenders_the_drawn_slots_of_each_batch(demos):
+def test_loader_rerenders_the_drawn_slots_of_each_batch():
     words = WordHashTokenizer(16)
     dataset = DemoDataset(DEBUG_DATA, horizon=10, tokenize=lambda prompt, state: words.tokenize(prompt))
     index = dataset.index
