@@ -13,7 +13,6 @@ import jax.numpy as jnp
 from flax import struct
 
 IMAGE_KEYS = ("base_0_rgb", "left_wrist_0_rgb", "right_wrist_0_rgb")
-IMAGE_RESOLUTION = (224, 224)
 
 
 @struct.dataclass

@@ -17,7 +17,7 @@ from pointmap_jax.geometry import resize_with_pad, sample_point_cloud
 from pointmap_jax.models import params as P
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig, geometry_input, make_geometry_encoder
-from pointmap_jax.models.observation import IMAGE_KEYS, IMAGE_RESOLUTION, Observation
+from pointmap_jax.models.observation import IMAGE_KEYS, Observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig, decode_variant
 
 
@@ -50,6 +50,12 @@ class Pi0Config:
             object.__setattr__(self, "discrete_state_input", self.pi05)
         if self.dtype not in ("bfloat16", "float32"):
             raise ValueError(f"Pi0Config.dtype must be 'bfloat16' or 'float32', got {self.dtype!r}.")
+
+    @property
+    def image_resolution(self) -> tuple[int, int]:
+        """(H, W) every image slot is resized to (with padding) before the towers: the SigLIP tower's
+        `image_size` (224 for openpi checkpoints; smaller for models trained from scratch on small images)."""
+        return (self.siglip.image_size, self.siglip.image_size)
 
     def freeze_filter(self) -> Callable[[str], bool]:
         """openpi's LoRA freeze rule as a predicate on '/'-joined parameter paths (True = frozen).
@@ -110,8 +116,11 @@ def posemb_sincos(pos: jax.Array, dim: int, min_period: float, max_period: float
     return jnp.concatenate([jnp.sin(angle), jnp.cos(angle)], axis=-1)
 
 
-def preprocess_observation(obs: Observation, image_keys: tuple[str, ...]) -> Observation:
-    """Checks the image slots, resizes images to 224 x 224 (openpi's resize_with_pad) and fills masks.
+def preprocess_observation(
+    obs: Observation, image_keys: tuple[str, ...], resolution: tuple[int, int] = (224, 224)
+) -> Observation:
+    """Checks the image slots, resizes images to `resolution` (openpi's resize_with_pad; 224 x 224 for openpi
+    models) and fills masks.
 
     Unknown image keys are an error (openpi silently drops them); a missing slot must be given with mask False.
     """
@@ -125,8 +134,8 @@ def preprocess_observation(obs: Observation, image_keys: tuple[str, ...]) -> Obs
     images, masks = {}, {}
     for key in image_keys:
         img = obs.images[key]
-        if img.shape[-3:-1] != IMAGE_RESOLUTION:
-            img = resize_with_pad(img, *IMAGE_RESOLUTION)
+        if img.shape[-3:-1] != resolution:
+            img = resize_with_pad(img, *resolution)
         images[key] = img
         masks[key] = obs.image_masks.get(key, jnp.ones(img.shape[0], bool))
     return dataclasses.replace(obs, images=images, image_masks=masks)
@@ -198,7 +207,8 @@ class Pi0(nnx.Module):
         return copied
 
     def geometry_inputs(self, obs: Observation) -> dict[str, tuple[jax.Array, jax.Array]]:
-        """Per image slot, the encoder input at model resolution: (channels [B, 224, 224, C], valid [B, 224, 224]).
+        """Per image slot, the encoder input at model resolution (`config.image_resolution`, 224 x 224 for openpi
+        models): (channels [B, H, W, C], valid [B, H, W]).
 
         Computed from the observation's raw depth, intrinsics, cam_to_base (and ee_pos) -- never precomputed.
         """
@@ -214,7 +224,9 @@ class Pi0(nnx.Module):
         if cfg.kind != "depth" and cfg.uses_ee and obs.ee_pos is None:
             raise ValueError(f"Geometry kind {cfg.kind!r} with frame='ee' needs Observation.ee_pos [B, 3].")
         return {
-            k: geometry_input(cfg, obs.depth[k], obs.intrinsics[k], obs.cam_to_base[k], obs.ee_pos, IMAGE_RESOLUTION)
+            k: geometry_input(
+                cfg, obs.depth[k], obs.intrinsics[k], obs.cam_to_base[k], obs.ee_pos, self.config.image_resolution
+            )
             for k in self.config.image_keys
         }
 
@@ -323,7 +335,7 @@ class Pi0(nnx.Module):
     ) -> jax.Array:
         """Flow-matching loss per element [B, H]. noise [B, H, D] and time [B] may be given explicitly;
         otherwise noise ~ N(0, I) and t ~ Beta(1.5, 1) * 0.999 + 0.001 from rng (openpi's recipe)."""
-        obs = preprocess_observation(obs, self.config.image_keys)
+        obs = preprocess_observation(obs, self.config.image_keys, self.config.image_resolution)
         geometry_rng, noise_rng, time_rng = jax.random.split(rng, 3)
         if noise is None:
             noise = jax.random.normal(noise_rng, actions.shape)
@@ -349,7 +361,7 @@ class Pi0(nnx.Module):
         self, rng: jax.Array, obs: Observation, *, num_steps: int = 10, noise: jax.Array | None = None
     ) -> jax.Array:
         """Euler integration of the flow from noise (t = 1) to actions (t = 0): [B, H, action_dim]."""
-        obs = preprocess_observation(obs, self.config.image_keys)
+        obs = preprocess_observation(obs, self.config.image_keys, self.config.image_resolution)
         batch = obs.batch_size
         dt = -1.0 / num_steps
         if noise is None:
