@@ -31,14 +31,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def _policy(args):
-    if args.policy:
-        return args.policy, None
+def load_policy(checkpoint: str, tokenizer: str | None = None):
+    """A checkpoint step directory -> (serving.Policy, prompt_fn or None for `rollout.evaluate`)."""
     from pointmap_jax.serving.policy import Policy
 
-    policy = Policy.from_checkpoint(args.checkpoint, tokenizer=args.tokenizer)
+    policy = Policy.from_checkpoint(checkpoint, tokenizer=tokenizer)
     prompt_fn = None
-    if policy.tokenizer is None:  # checkpoints trained without PaliGemma's tokenizer (debug runs) use word ids
+    if policy.tokenizer is None:  # checkpoints from before tokenizer assets, trained without PaliGemma's: word ids
         from pointmap_jax.models.tokenizer import WordHashTokenizer
 
         words = WordHashTokenizer(policy.config.max_token_len)
@@ -57,7 +56,7 @@ def main(argv=None) -> dict:
         execute_steps=args.execute_steps, seed=args.seed, image_size=args.image_size, max_steps=args.max_steps,
         style=args.style, instances=args.instances, videos=args.videos,
     )  # fmt: skip
-    policy, prompt_fn = _policy(args)
+    policy, prompt_fn = (args.policy, None) if args.policy else load_policy(args.checkpoint, args.tokenizer)
     start = time.perf_counter()
     out = pathlib.Path(args.out)
     episodes = rollout.evaluate(config, policy, prompt_fn=prompt_fn, video_dir=str(out / "videos"))

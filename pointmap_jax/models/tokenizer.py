@@ -69,21 +69,45 @@ class PaligemmaTokenizer:
 
 
 class WordHashTokenizer:
-    """A stand-in for PaliGemma's tokenizer when its model file is not available (tiny debug policies trained on
-    the kitchen demos, their evaluation): BOS (2) then one id per whitespace-separated word, a stable function of
-    the word's characters in [3, vocab). Not a language tokenizer; checkpoints trained with it must be served
-    with it."""
+    """A stand-in for PaliGemma's tokenizer when its model file is not available (policies trained from scratch
+    on the kitchen demos, their evaluation and serving): BOS (2) then one id per whitespace-separated word, a
+    stable function of the word's characters. Not a language tokenizer; checkpoints trained with it record it
+    in their assets and are served with it.
+
+    With a state (pi0.5, which reads the robot state only through its prompt), the state's 256-bin ids come
+    first as reserved ids 3..258 (one token per dimension, values clipped to the outer bins), then the words,
+    hashed into [259, vocab): so a prompt too long for `max_len` loses words, never the state. Without a state,
+    words hash into [3, vocab)."""
+
+    STATE_OFFSET = 3
 
     def __init__(self, max_len: int, vocab_size: int = 64) -> None:
         if vocab_size < 4:
             raise ValueError(f"vocab_size must be >= 4, got {vocab_size}")
         self.max_len, self.vocab = max_len, vocab_size
+        self._warned = False
+
+    def _word(self, word: str, lowest: int) -> int:
+        return lowest + sum(ord(c) * 31**k for k, c in enumerate(word)) % (self.vocab - lowest)
 
     def tokenize(self, prompt: str, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """-> (token ids [max_len] int32, mask [max_len] bool); `state` is accepted for interface parity and unused."""
-        del state
+        """-> (token ids [max_len] int32, mask [max_len] bool); `state` [S] is the normalised state (pi0.5)."""
         words = prompt.strip().lower().replace("_", " ").split()
-        ids = [2] + [3 + sum(ord(c) * 31**k for k, c in enumerate(w)) % (self.vocab - 3) for w in words]
+        if state is None:
+            ids = [2] + [self._word(w, self.STATE_OFFSET) for w in words]
+        else:
+            lowest = self.STATE_OFFSET + STATE_BINS
+            if self.vocab <= lowest:
+                raise ValueError(
+                    f"WordHashTokenizer needs vocab_size > {lowest} to encode a state (pi0.5), got {self.vocab}; "
+                    "raise the model's vocab_size."
+                )
+            bins = np.clip(discretize_state(np.asarray(state)), 0, STATE_BINS - 1)
+            ids = [2] + [self.STATE_OFFSET + int(b) for b in bins] + [self._word(w, lowest) for w in words]
+            if len(ids) > self.max_len and not self._warned:  # once: the dataset tokenizes every sample
+                self._warned = True
+                log.warning("Prompt of %d tokens (state and words) truncated to max_token_len=%d; raise it in the "
+                            "model config to keep every word.", len(ids), self.max_len)  # fmt: skip
         ids = ids[: self.max_len]
         tokens = np.zeros(self.max_len, np.int32)
         tokens[: len(ids)] = ids

@@ -32,7 +32,7 @@ from pointmap_jax.models import openpi_io
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
-from pointmap_jax.models.tokenizer import PaligemmaTokenizer
+from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
 from pointmap_jax.training.checkpoints import read_assets
 
 _OBSERVATION_KEYS = {"cameras", "state", "ee_pos", "prompt", "tokenized_prompt", "tokenized_prompt_mask", "noise"}
@@ -67,7 +67,13 @@ class Policy:
         self.cameras = [name for _, name in self.camera_slots if name is not None]
         self.state_dim = len(self.stats["state"].mean)
         self.action_dim = len(self.stats["actions"].mean)
-        self.tokenizer = None if tokenizer is None else PaligemmaTokenizer(tokenizer, config.max_token_len)
+        trained_with = self.assets.get("tokenizer", {})
+        if tokenizer is not None:
+            self.tokenizer = PaligemmaTokenizer(tokenizer, config.max_token_len)
+        elif trained_with.get("kind") == "word_hash":  # a checkpoint trained without PaliGemma's tokenizer
+            self.tokenizer = WordHashTokenizer(config.max_token_len, vocab_size=trained_with["vocab_size"])
+        else:
+            self.tokenizer = None
         data = self.assets.get("data", {})
         self.image_size = int(data.get("image_size", 224))
         self.action_frame_camera = data.get("action_frame_camera") if data.get("action_frame") == "camera" else None
@@ -83,6 +89,12 @@ class Policy:
 
         self._sample = sample
         self.infer(self.example_observation(), _warmup=True)  # compile before the first request
+
+    def reseed(self, seed: int) -> None:
+        """Restarts the flow-matching noise stream at `seed`: the calls that follow draw what a fresh Policy
+        with this seed would (an evaluation that resumes in a new process then repeats its results)."""
+        self._key = jax.random.key(seed)
+        self._calls = 0
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str | pathlib.Path, *, dtype: str | None = None, **kwargs) -> "Policy":
@@ -132,7 +144,9 @@ class Policy:
         return {
             "cameras": self.cameras,
             "camera_slots": dict(self.camera_slots),
-            "image": "uint8 [H, W, 3] RGB (any size; resized with padding to 224 x 224 inside the model)",
+            "image": "uint8 [H, W, 3] RGB (any size; resized with padding to {} x {} inside the model)".format(
+                *self.config.image_resolution
+            ),
             "training_image_size": self.image_size,
             "depth_encoding": "uint16 [H, W] millimetres (0 = invalid) or float32 [H, W] metres",
             "intrinsics": "float [3, 3] pinhole K for the sent image size; pixel (row i, col j) is (u, v) = (j, i)",

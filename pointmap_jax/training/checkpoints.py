@@ -43,6 +43,10 @@ def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict
             "action_frame": config.data.action_frame,
             "action_frame_camera": config.data.action_frame_camera,
         },
+        # how prompts were tokenized: serving must tokenize (and put the state into the prompt) the same way
+        "tokenizer": {"kind": "paligemma"}
+        if config.data.tokenizer is not None
+        else {"kind": "word_hash", "vocab_size": config.model.vocab_size},
         "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
         "weights": weights or {},
     }

@@ -5,7 +5,7 @@ import io
 import numpy as np
 import pytest
 
-from pointmap_jax.models.tokenizer import PaligemmaTokenizer, discretize_state
+from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer, discretize_state
 
 
 @pytest.fixture(scope="module")
@@ -76,3 +76,22 @@ def test_truncation_warns(sp_model, caplog):
 def test_missing_model_file_is_explained(tmp_path):
     with pytest.raises(FileNotFoundError, match=r"paligemma_tokenizer\.model"):
         PaligemmaTokenizer(tmp_path / "nope.model")
+
+
+def test_word_hash_tokenizer_puts_the_pi05_state_first():
+    """The stand-in tokenizer gives pi0.5 its state: one reserved id (3 + bin) per dimension right after BOS, the
+    bins of `discretize_state` clipped to the outer ones, then the words above the reserved range; a prompt too
+    long for max_len loses words, never the state."""
+    words = WordHashTokenizer(12, vocab_size=1024)
+    state = np.array([-1.5, -1.0, 0.0, 0.999, 2.0])
+    ids, mask = words.tokenize("close the drawer", state)
+    expected_bins = np.clip(discretize_state(state), 0, 255)
+    assert ids[0] == 2 and list(ids[1:6]) == list(3 + expected_bins) and list(expected_bins) == [0, 0, 128, 255, 255]
+    assert mask.sum() == 9 and all(259 <= i < 1024 for i in ids[6:9])
+    assert list(ids[6:9]) == list(words.tokenize("Close the drawer", state)[0][6:9])  # words are case-insensitive
+    long, long_mask = words.tokenize("pick the mug from the counter and place it under the machine", state)
+    assert long_mask.all() and list(long[:6]) == list(ids[:6])
+    plain, _ = WordHashTokenizer(12, vocab_size=1024).tokenize("close the drawer")
+    assert all(3 <= i < 1024 for i in plain[1:4])  # without a state, words use every id above BOS
+    with pytest.raises(ValueError, match="vocab_size > 259"):
+        WordHashTokenizer(12, vocab_size=64).tokenize("close the drawer", state)
