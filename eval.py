@@ -11,4 +11,7 @@ Writes `results.json` ({"episodes": [{task, seed, success, steps, camera_poses, 
 from pointmap_jax.eval.cli import main
 
 if __name__ == "__main__":
+    from pointmap_jax import runtime
+
+    runtime.setup()
     main()

@@ -62,10 +62,10 @@ def resolve_params_dir(path: str | pathlib.Path) -> pathlib.Path:
     return path
 
 
-def _orbax_tree_metadata(checkpointer, path: pathlib.Path):
-    metadata = checkpointer.metadata(path)
-    # orbax >= 0.12 returns a StepMetadata; 0.11 (openpi's) returns the tree itself.
-    return metadata.item_metadata.tree if hasattr(metadata, "item_metadata") else metadata
+def _orbax_tree_metadata(handler, path: pathlib.Path):
+    metadata = handler.metadata(path)
+    # orbax >= 0.12 wraps the tree in a TreeMetadata; 0.11 (openpi's) returns the tree itself.
+    return metadata.tree if hasattr(metadata, "tree") else metadata
 
 
 def load_openpi_params(path: str | pathlib.Path, dtype=None) -> dict:
@@ -76,10 +76,12 @@ def load_openpi_params(path: str | pathlib.Path, dtype=None) -> dict:
     import orbax.checkpoint as ocp
 
     params_dir = resolve_params_dir(path)
-    checkpointer = ocp.PyTreeCheckpointer()
-    tree = _orbax_tree_metadata(checkpointer, params_dir)
+    # The item handler, not a Checkpointer: a Checkpointer also reads the step's `_CHECKPOINT_METADATA`, which
+    # item directories of a CheckpointManager step (openpi's and our training layouts) do not have, and warns.
+    handler = ocp.PyTreeCheckpointHandler()
+    tree = _orbax_tree_metadata(handler, params_dir)
     restore_args = jax.tree.map(lambda _: ocp.ArrayRestoreArgs(restore_type=np.ndarray), tree)
-    restored = checkpointer.restore(params_dir, args=ocp.args.PyTreeRestore(item=tree, restore_args=restore_args))
+    restored = handler.restore(params_dir, args=ocp.args.PyTreeRestore(item=tree, restore_args=restore_args))
     flat = flatten(restored)
     layout = LAYOUTS["training"] if flat and all(k.endswith("/value") for k in flat) else LAYOUTS["released"]
     out = {}

@@ -23,6 +23,7 @@ import numpy as np
 import websockets.asyncio.server as ws_server
 from websockets.exceptions import ConnectionClosed
 
+from pointmap_jax import runtime
 from pointmap_jax.serving.policy import ObservationError, Policy
 
 log = logging.getLogger(__name__)
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tokenizer", default=None, help="PaliGemma SentencePiece model, to accept 'prompt' strings")
     parser.add_argument("--num-steps", type=int, default=10)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    runtime.setup()
     policy = Policy.from_checkpoint(args.checkpoint, num_steps=args.num_steps, tokenizer=args.tokenizer)
     PolicyServer(policy, args.host, args.port).serve_forever()
 

@@ -3,6 +3,7 @@
 The environment contract: `from pointmap_jax.sim import make_env, TASKS`.
 """
 
+from pointmap_jax.sim import _mjx_import  # noqa: F401  (first: imports mujoco.mjx without its Warp notices)
 from pointmap_jax.sim.env import make_env
 from pointmap_jax.sim.tasks import TASKS
 

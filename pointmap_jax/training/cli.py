@@ -1,11 +1,11 @@
 """`python train.py <config> [--field=value ...] --exp-name NAME [--resume | --overwrite]`."""
 
-import logging
 import sys
 
 import tyro
 
 import configs
+from pointmap_jax import runtime
 from pointmap_jax.training.config import TrainConfig
 
 
@@ -26,6 +26,6 @@ def parse(argv: list[str]) -> TrainConfig:
 def main(argv: list[str] | None = None) -> None:
     from pointmap_jax.training.train_loop import train
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    runtime.setup()
     config = parse(sys.argv[1:] if argv is None else argv)
     train(config)

@@ -57,7 +57,7 @@ def test_export_then_load_is_bit_exact_with_openpi_metadata_paths(openpi_fixture
     assert all(np.array_equal(back[k], ref[k]) and back[k].dtype == ref[k].dtype for k in ref)
 
     def metadata_paths(path):
-        tree = openpi_io._orbax_tree_metadata(ocp.PyTreeCheckpointer(), path)
+        tree = openpi_io._orbax_tree_metadata(ocp.PyTreeCheckpointHandler(), path)
         return sorted(openpi_io.flatten(tree))
 
     assert metadata_paths(out) == metadata_paths(d / "checkpoint" / "params")
