@@ -11,12 +11,14 @@ with early termination) or reach their task's horizon. Policies:
   `sample_actions`); an object with only `infer(obs)` is called per live env.
 
 Camera protocols: `fixed` (RoboCasa's reference poses), `randomized` (per-episode `low` jitter, the paper's
-randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_pose`). Episode seeds are
-(seed, task, episode index) and every episode records its seed, camera poses and step count.
+randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_pose`). Episode keys come from
+the evaluation stream of `sim.seeds` (disjoint from the demo collector's), and every episode records its seed
+[stream, seed, task index, episode index], camera poses and step count.
 """
 
 import dataclasses
 import functools
+import logging
 import math
 import pathlib
 from collections.abc import Callable
@@ -24,16 +26,18 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-import tqdm
 
 from pointmap_jax.data.schema import kitchen_state
+from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action
 from pointmap_jax.sim.tasks import TASKS
 
 CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "unseen": "none"}
 BUILTIN_POLICIES = ("expert", "random", "zero")
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,12 +60,6 @@ class EvalConfig:
             raise ValueError("episodes and execute_steps must be >= 1")
 
 
-def episode_keys(seed: int, task_index: int, episodes: int) -> jax.Array:
-    return jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), task_index), i))(
-        jnp.arange(episodes)
-    )
-
-
 def _where(mask: jax.Array, new, old):
     """Per-env select over a batched pytree (mask [B])."""
     return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
@@ -72,11 +70,13 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
     keys, task_ids, meta = [], [], []
     for name in family_tasks:
         index = env.tasks.index(name)
-        keys.append(episode_keys(config.seed, TASK_ORDER.index(name), config.episodes))
+        keys.append(seeds.episode_keys("eval", config.seed, name, range(config.episodes)))
         task_ids += [index] * config.episodes
-        meta += [{"task": name, "seed": [config.seed, TASK_ORDER.index(name), i]} for i in range(config.episodes)]
+        meta += [
+            {"task": name, "seed": seeds.episode_seed("eval", config.seed, name, i)} for i in range(config.episodes)
+        ]
     keys = jnp.concatenate(keys)
-    state = _batched_reset(env)(keys, jnp.asarray(task_ids, jnp.int32))
+    state = _batched_reset(env, CAMERA_PROTOCOLS[config.cameras])(keys, jnp.asarray(task_ids, jnp.int32))
     if config.cameras == "unseen":
         unseen = jnp.stack([jnp.asarray(rig.unseen_pose(name)) for name in rig.THIRD_PERSON])
         state = state.replace(camera_poses=jnp.broadcast_to(unseen, state.camera_poses.shape))
@@ -84,9 +84,6 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
     if config.max_steps is not None:
         horizon = jnp.minimum(horizon, config.max_steps)
     return state, horizon, meta
-
-
-TASK_ORDER = tuple(sorted(TASKS))
 
 
 _KINDS = ("expert", "random", "zero", "model")
@@ -132,8 +129,8 @@ def _batched_observe(env: KitchenEnv):
 
 
 @functools.lru_cache(maxsize=8)
-def _batched_reset(env: KitchenEnv):
-    return jax.jit(jax.vmap(env.reset))
+def _batched_reset(env: KitchenEnv, camera_jitter: str):
+    return jax.jit(jax.vmap(lambda key, task: env.reset(key, task, camera_jitter=camera_jitter)))
 
 
 def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
@@ -167,22 +164,21 @@ def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: b
         families.setdefault(TASKS[name].family, []).append(name)
     records: list[dict] = []
     for family_tasks in families.values():
-        env = _env(tuple(family_tasks), CAMERA_PROTOCOLS[config.cameras], config.image_size, config.style,
-                   config.instances)  # fmt: skip
+        env = _env(tuple(family_tasks), config.image_size, config.style, config.instances)
         records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir)
     return records
 
 
 @functools.lru_cache(maxsize=8)
-def _env(tasks: tuple[str, ...], jitter: str, image_size: int, style: str, instances: str) -> KitchenEnv:
+def _env(tasks: tuple[str, ...], image_size: int, style: str, instances: str) -> KitchenEnv:
     """One env (and so one set of compiled programs) per configuration and process: evaluating several camera
-    protocols or policies in a row compiles once."""
-    return make_env(tasks, camera_jitter=jitter, image_size=image_size, style=style, instances=instances)
+    protocols (only the reset differs: it draws the poses) or policies in a row compiles once."""
+    return make_env(tasks, image_size=image_size, style=style, instances=instances)
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir):
     state, horizon, meta = _reset_batch(env, config, family_tasks)
-    recorded = [i for i, m in enumerate(meta) if m["seed"][2] < config.videos]
+    recorded = [i for i, m in enumerate(meta) if m["seed"][3] < config.videos]
     trajectories = [np.asarray(state.data.qpos)[recorded]]  # [chunk steps, recorded envs, nq] blocks
     kind = policy if isinstance(policy, str) else "model"
     batched = kind == "model" and hasattr(policy, "infer_batch")
@@ -197,7 +193,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     prompts = [
         env.instruction(int(t), int(v)) for t, v in zip(np.asarray(state.task), np.asarray(state.variant), strict=True)
     ]
-    bar = tqdm.tqdm(range(chunks), disable=not progress, desc=f"eval {config.cameras}", dynamic_ncols=True)
+    bar = progress_bar(range(chunks), enabled=progress, desc=f"eval {config.cameras}")
     for c in bar:
         live = np.asarray(~succeeded & (steps < horizon))
         if not live.any():
@@ -225,6 +221,9 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         if recorded:
             trajectories.append(np.asarray(qpos[:, np.asarray(recorded)]))
         bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))
+        if progress and not bar.interactive:  # a log file: one plain line per chunk
+            log.info("eval %s %s: chunk %d/%d, %d envs live, success %.2f", config.cameras, "/".join(family_tasks),
+                     c + 1, chunks, int(live.sum()), float(jnp.mean(succeeded)))  # fmt: skip
     camera_poses = np.asarray(state.camera_poses)
     if recorded:
         from pointmap_jax.eval.videos import episode_frames, write_mp4
@@ -234,7 +233,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
             scene = {"task": meta[i]["task"], "variant": int(state.variant[i]), "palette": int(state.palette[i]),
                      "mount_pos": np.asarray(state.mount_pos[i])}  # fmt: skip
             frames = episode_frames(env, scene, qpos[: int(steps[i]) + 1, j], camera_poses[i])
-            name = f"{meta[i]['task']}_{meta[i]['seed'][2]:03d}_{'success' if succeeded[i] else 'fail'}.mp4"
+            name = f"{meta[i]['task']}_{meta[i]['seed'][3]:03d}_{'success' if succeeded[i] else 'fail'}.mp4"
             meta[i]["video"] = str(write_mp4(pathlib.Path(video_dir) / name, frames))
     for i, m in enumerate(meta):
         m.update(

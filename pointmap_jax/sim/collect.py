@@ -6,9 +6,11 @@ For each kitchen family, batches of episodes (mixed tasks) run their experts on 
 state (qpos, qvel), the actions and success are recorded per step. Successful episodes (cut at their first
 successful step) are then rendered from the stored states with the episode's cameras — the same
 `env.observe` that viewpoint re-rendering uses — validated and staged. Failed attempts are retried with new
-seeds up to `--max-attempts` x N per task. Re-running the same command resumes an interrupted collection
-(staged episodes are kept; attempts continue from the last seed). `--rerender-views K` adds K copies of every
-demo seen from freshly jittered third-person cameras (viewpoint augmentation at collection time).
+seeds up to `--max-attempts` x N per task; attempt keys come from the collection stream of `sim.seeds`, so no
+evaluation episode (`eval.py`, any seed) starts from a demo's scene. Re-running the same command resumes an
+interrupted collection (staged episodes are kept; attempts continue from the last seed). `--rerender-views K`
+adds K copies of every demo seen from freshly jittered third-person cameras (viewpoint augmentation at
+collection time).
 Training-distribution settings: "seen" palettes and object instance split "A". Writes `collection.json`
 (per-task attempts, successes and the expert success rate, wall time summed over resumed runs) next to the
 dataset.
@@ -25,10 +27,11 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import tqdm
 
 from pointmap_jax.data.dataset import DatasetWriter
+from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
+from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action, missing_experts
 from pointmap_jax.sim.rerender import jittered_poses, render_episode
@@ -88,11 +91,13 @@ def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
 def collect(
     tasks: list[str], episodes_per_task: int, camera_jitter: str, out: str | pathlib.Path, *, image_size: int = 128,
     batch: int = 32, seed: int = 0, max_attempts: int = 3, rerender_views: int = 0, progress: bool = True,
-    workers: int | None = None,
+    workers: int | None = None, deadline: float | None = None,
 ) -> dict:  # fmt: skip
     """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
     the collection summary (also written to OUT/collection.json). `workers`: processes encoding the episodes
-    (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core)."""
+    (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core).
+    `deadline` (a `time.monotonic()` time): past it, no new batch starts; the episodes staged so far are kept and
+    `OutOfTime` is raised (the same call resumes the collection)."""
     no_expert = sorted(set(tasks) & set(missing_experts()))
     if no_expert:
         log.warning("no scripted expert for %s: skipped (listed under `no_expert` in collection.json)", no_expert)
@@ -107,11 +112,15 @@ def collect(
     with DatasetWriter(out, image_size=(image_size, image_size), workers=workers) as writer:
         # leaving early (an error, Ctrl-C) still commits every episode encoded so far: a re-run resumes there
         return _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-                        rerender_views, progress, no_expert)  # fmt: skip
+                        rerender_views, progress, no_expert, deadline)  # fmt: skip
+
+
+class OutOfTime(RuntimeError):
+    """The collection stopped at its deadline; what it staged is kept and a re-run resumes it."""
 
 
 def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-             rerender_views, progress, no_expert) -> dict:  # fmt: skip
+             rerender_views, progress, no_expert, deadline) -> dict:  # fmt: skip
     # progress of earlier, interrupted runs: attempts per task and the wall time of their completed batches
     progress_path = out / "_staging" / "progress.json"
     earlier = json.loads(progress_path.read_text()) if progress_path.exists() else {"attempts": {}, "wall_s": 0.0}
@@ -124,7 +133,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     families: dict[str, list[str]] = {}
     for t in tasks:
         families.setdefault(TASKS[t].family, []).append(t)
-    bar = tqdm.tqdm(total=len(tasks) * episodes_per_task, disable=not progress, desc="collect", dynamic_ncols=True)
+    bar = progress_bar(total=len(tasks) * episodes_per_task, enabled=progress, desc="collect")
     bar.update(sum(min(n, episodes_per_task) for n in successes.values()))
     for family_tasks in families.values():
         env = _env(tuple(family_tasks), camera_jitter, image_size)
@@ -138,14 +147,20 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 queue += [t] * max(0, min(need, budget))
             if not queue:
                 break
+            if deadline is not None and time.monotonic() > deadline:
+                bar.close()
+                raise OutOfTime(
+                    f"collection stopped at its deadline with {sum(successes.values())} of "
+                    f"{len(tasks) * episodes_per_task} demos staged in {out}; run it again to resume"
+                )
             queue = queue[:family_batch]
             queue += [queue[-1]] * (family_batch - len(queue))  # one compiled batch shape; extra copies are discarded
-            seeds, used = [], {}
+            episode_seeds, used = [], {}
             for t in queue:
                 k = attempts.get(t, 0) + used.get(t, 0)
                 used[t] = used.get(t, 0) + 1
-                seeds.append([seed, sorted(TASKS).index(t), k])
-            keys = jnp.stack([jax.random.fold_in(jax.random.fold_in(jax.random.key(s[0]), s[1]), s[2]) for s in seeds])
+                episode_seeds.append((t, k))
+            keys = jnp.stack([seeds.episode_key("collect", seed, t, k) for t, k in episode_seeds])
             state = reset(keys, jnp.asarray([env.tasks.index(t) for t in queue], jnp.int32))
             ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(family_batch))
             succeeded = jnp.zeros(family_batch, bool)
@@ -168,7 +183,12 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 n = int(won[0]) + 1
                 scene = _scene(env, initial, i)
                 poses = np.asarray(initial.camera_poses[i])
-                meta = {"seed": seeds[i], "success": True, "view": 0, "camera": {"jitter": camera_jitter}}
+                meta = {
+                    "seed": seeds.episode_seed("collect", seed, *episode_seeds[i]),
+                    "success": True,
+                    "view": 0,
+                    "camera": {"jitter": camera_jitter},
+                }
                 _stage(writer, env, scene, qpos[:n, i], qvel[:n, i], actions[:n, i], poses, meta)
                 for view in range(1, rerender_views + 1):
                     key = jax.random.fold_in(keys[i], 1000 + view)
@@ -234,4 +254,7 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
+    from pointmap_jax import runtime
+
+    runtime.setup()
     main()

@@ -143,10 +143,12 @@ class KitchenEnv:
             rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles["category_rgb"])[state.variant])
         return rgba
 
-    def reset(self, key: jax.Array, task: jax.Array | None = None) -> EnvState:
+    def reset(self, key: jax.Array, task: jax.Array | None = None, camera_jitter: str | None = None) -> EnvState:
         """A new episode: the task (uniform over env.tasks unless `task` gives its index) and its variant and
         fixture state, the robot at the task's anchor with RoboCasa's arm reset pose and init noise, a palette of
-        the env's style, and this episode's third-person camera poses."""
+        the env's style, and this episode's third-person camera poses, drawn at `camera_jitter` (default: the
+        env's). The jitter changes only the poses: one env (and its compiled step and observe) serves every
+        level."""
         k_task, k_init, k_noise, k_cam, k_palette, k_next = jax.random.split(key, 6)
         if task is None:
             task = jax.random.randint(k_task, (), 0, len(self.tasks))
@@ -172,7 +174,10 @@ class KitchenEnv:
             .set(self.arm.gripper_open)
         )
         data = mjx.forward(model, data.replace(ctrl=ctrl))
-        poses = rig.sample_third_person_poses(k_cam, self.camera_jitter)
+        jitter = self.camera_jitter if camera_jitter is None else camera_jitter
+        if jitter not in rig.JITTER:
+            raise ValueError(f"camera_jitter must be one of {sorted(rig.JITTER)}, got {jitter!r}.")
+        poses = rig.sample_third_person_poses(k_cam, jitter)
         return state.replace(data=data, camera_poses=jnp.stack([poses[name] for name in rig.THIRD_PERSON]))
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:

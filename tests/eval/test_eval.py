@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from pointmap_jax.eval import cli, rollout
+from pointmap_jax.sim import seeds
 
 TASKS = "CloseDrawer,TurnOnMicrowave"
 COMMON = ["--tasks", TASKS, "--episodes", "2", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
@@ -28,7 +29,7 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
     assert summary["tasks"]["TurnOnMicrowave"]["success_rate"] == 1.0
     assert len(results["episodes"]) == 4 and all(ep["success"] for ep in results["episodes"])
     for ep in results["episodes"]:
-        assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and len(ep["seed"]) == 3
+        assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and ep["seed"][0] == "eval"
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
     assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
     _check_video(results["episodes"])
@@ -40,16 +41,16 @@ def _check_video(episodes):
     """One mp4 per task (episode 0): a frame per step plus the first, cameras side by side over their pointmaps,
     the first frame's RGB row showing what the env observed at reset (up to H.264 loss)."""
     videos = [ep for ep in episodes if "video" in ep]
-    assert sorted(ep["task"] for ep in videos) == sorted(TASKS.split(",")) and all(ep["seed"][2] == 0 for ep in videos)
-    env = rollout._env(tuple(TASKS.split(",")), "none", 32, "unseen", "B")
+    assert sorted(ep["task"] for ep in videos) == sorted(TASKS.split(",")) and all(ep["seed"][3] == 0 for ep in videos)
+    env = rollout._env(tuple(TASKS.split(",")), 32, "unseen", "B")
     for ep in videos:
         reader = imageio_ffmpeg.read_frames(ep["video"])
         meta = next(reader)
         frames = [np.frombuffer(f, np.uint8).reshape(64, 96, 3) for f in reader]
         assert meta["size"] == (96, 64) and len(frames) == ep["steps"] + 1
-        key = rollout.episode_keys(0, rollout.TASK_ORDER.index(ep["task"]), 1)
+        key = seeds.episode_keys("eval", 0, ep["task"], [0])
         # The evaluation's own compiled programs (cached per env): eager MJX here costs more than the rollout.
-        state = rollout._batched_reset(env)(key, jnp.asarray([env.tasks.index(ep["task"])]))
+        state = rollout._batched_reset(env, "none")(key, jnp.asarray([env.tasks.index(ep["task"])]))
         obs = rollout._batched_observe(env)(state)
         top = np.concatenate([np.asarray(obs["images"][c][0]) for c in env.cameras], axis=1)
         assert np.abs(frames[0][:32].astype(float) - top).mean() < 12
