@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pointmap_jax.models.gemma import GemmaConfig
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.pi0 import Pi0Config
-from pointmap_jax.models.siglip import decode_variant
+from pointmap_jax.models.siglip import SiglipConfig, decode_variant
 from pointmap_jax.training.config import (
     CheckpointConfig,
     CollectRecipe,
@@ -55,15 +55,33 @@ def get_config(name: str) -> TrainConfig:
 # -- model building blocks ----------------------------------------------------------------------------------
 TINY_MODEL = Pi0Config.from_variants(
     paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=True,
-    action_dim=8, action_horizon=10, max_token_len=16, vocab_size=1024, dtype="float32",
+    action_dim=8, action_horizon=10, max_token_len=24, vocab_size=1024, dtype="float32",
 )  # fmt: skip
-# 196M parameters (132M of them the PaliGemma-vocabulary embedding), S/14 SigLIP: fast research-fidelity studies.
+# Models trained from scratch on kitchen demos with the word-hash prompt tokenizer (no PaliGemma tokenizer here)
+# read the robot state as pi0 does, one continuous token (state_proj): pi0.5's 256-bin state tokens are
+# independent embeddings that a model trained from scratch on a few demos never learns to interpolate between
+# (measured on the CPU micro-study's data: the discrete-state micro model fitted the demos, loss 0.03, and
+# succeeded in 1 of 20 closed-loop drawer episodes; the same model with a state token, 11 of 20).
+# Small: SigLIP S/16 on 128 px images (64 tokens per camera), 512-wide 8-layer prefix, 256-wide expert: 61M
+# parameters (+22M for a geometry tower) for fast research-fidelity studies on one GPU.
 SMALL_MODEL = Pi0Config(
-    pi05=True, action_dim=32, action_horizon=50, max_token_len=64,
+    pi05=False, action_dim=8, action_horizon=50, max_token_len=32, vocab_size=1024,
     paligemma=GemmaConfig(512, 8, 2048, 8, 1, 64), action_expert=GemmaConfig(256, 8, 1024, 8, 1, 64),
-    siglip=decode_variant("S/14"), vocab_size=257_152,
+    siglip=decode_variant("S/16", image_size=128),
+)  # fmt: skip
+# Micro: ~1M parameters that a 2-core CPU trains in minutes on 64 px demos (SigLIP 8 x 8 patches: 64 tokens per
+# camera at 64 px instead of 256 at 224 px; the images are not upscaled). The CPU micro-study's model.
+MICRO_MODEL = Pi0Config(
+    pi05=False, action_dim=8, action_horizon=16, max_token_len=24, vocab_size=1024, dtype="float32",
+    paligemma=GemmaConfig(128, 4, 256, 4, 1, 32), action_expert=GemmaConfig(64, 4, 128, 4, 1, 32),
+    siglip=SiglipConfig(64, 2, 128, 2, patch_size=8, image_size=64), remat_policy=None,
 )  # fmt: skip
 PI05 = Pi0Config(pi05=True, action_horizon=50)
+# 50 expert demos each of the two drawer tasks at 64 px (collected by the recipe when missing).
+KITCHEN_DRAWERS_MICRO = DataConfig(
+    kind="rlds", path="data/kitchen_drawers_micro", image_size=64, loader_threads=2, augment=True,
+    collect=CollectRecipe(("CloseDrawer", "OpenDrawer"), episodes_per_task=50, camera_jitter="low", image_size=64),
+)  # fmt: skip
 KITCHEN_H50 = DataConfig(
     kind="rlds", path="data/kitchen_h50", image_size=128, norm_stats="data/kitchen_h50/norm_stats.json",
     augment=True,
@@ -219,12 +237,41 @@ def _register_small(name: str, geometry: GeometryConfig) -> None:
 
     make.__name__ = name
     make.__doc__ = (
-        f"Small pi0.5-style model from scratch (196M parameters, 132M of them the vocabulary embedding), "
-        f"{geometry.kind} input, for fast research-fidelity studies. Command: `python train.py {name} --exp-name "
-        "run1`. Hardware: 1 H100; expected time not yet measured."
+        f"Small pi0-style model from scratch (61M parameters, +22M for a geometry tower; 128 px, SigLIP S/16, "
+        f"continuous state token), {geometry.kind} input, for fast research-fidelity studies (the GPU study "
+        f"`python -m pointmap_jax.tools.study gpu_doors_drawers`). Command: `python train.py {name} --exp-name "
+        "run1` (needs kitchen_h50). Hardware: 1 H100."
     )
     register(make)
 
 
 for _name, _geometry in [("small_kitchen_rgb", GeometryConfig()), ("small_kitchen_pointmap", POINTMAP_EE)]:
     _register_small(_name, _geometry)
+
+
+def _register_micro(name: str, geometry: GeometryConfig) -> None:
+    def make() -> TrainConfig:
+        return TrainConfig(
+            name=name,
+            model=dataclasses.replace(MICRO_MODEL, geometry=geometry),
+            data=KITCHEN_DRAWERS_MICRO,
+            schedule=ScheduleConfig(peak_lr=1e-3, warmup_fraction=0.05, decay_steps=1_500, decay_lr=1e-4),
+            checkpoint=CheckpointConfig(save_interval=500, keep_period=None, max_to_keep=1),
+            logging=LoggingConfig(log_interval=50),
+            batch_size=32,
+            num_train_steps=1_500,
+        )
+
+    make.__name__ = name
+    make.__doc__ = (
+        f"Micro pi0-style model (~1M parameters, 64 px, SigLIP 8 x 8 patches, continuous state token) from "
+        f"scratch, {geometry.kind} input, on the two drawer tasks: the CPU micro-study's arm (`python -m "
+        "pointmap_jax.tools.study cpu_drawers`). Command: "
+        f"`python train.py {name} --exp-name run1` (collects data/kitchen_drawers_micro first when missing). "
+        "Hardware: 2-core CPU, about 0.9 s per step at batch 32."
+    )
+    register(make)
+
+
+for _name, _geometry in [("micro_kitchen_rgb", GeometryConfig()), ("micro_kitchen_pointmap", POINTMAP_EE)]:
+    _register_micro(_name, _geometry)

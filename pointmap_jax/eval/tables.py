@@ -6,6 +6,7 @@ paper's tables), not the pooled episode mean.
 """
 
 import json
+import math
 import pathlib
 from collections.abc import Iterable, Mapping
 
@@ -24,6 +25,18 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
 }  # fmt: skip
 TASK_CATEGORY = {task: category for category, tasks in CATEGORIES.items() for task in tasks}
 ALL_TASKS = tuple(TASK_CATEGORY)
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval (95% by default) of a success probability from `successes` of `trials`
+    Bernoulli episodes; unlike the normal approximation it stays inside [0, 1] and is not empty at 0% or 100%."""
+    if trials <= 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    denom = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def resolve_tasks(spec: str) -> tuple[str, ...]:

@@ -9,9 +9,9 @@ import time
 
 import jax
 import numpy as np
-import tqdm
 from flax import nnx
 
+from pointmap_jax import progress
 from pointmap_jax.data import normalize as norm
 from pointmap_jax.data.augment import augment_batch
 from pointmap_jax.data.dataset import DemoDataset
@@ -110,7 +110,7 @@ def make_dataset(config: TrainConfig):
         if data.tokenizer is not None:
             tokenizer = PaligemmaTokenizer(data.tokenizer, model.max_token_len)
         else:
-            tokenizer = WordHashTokenizer(model.max_token_len)
+            tokenizer = WordHashTokenizer(model.max_token_len, vocab_size=model.vocab_size)
 
         def tokenize(prompt: str, raw_state: np.ndarray):
             # pi0.5 reads the normalised, discretised state in its prompt: exactly what serving.Policy sends
@@ -154,8 +154,11 @@ def _camera_views_png(batch: dict, model: Pi0, path: pathlib.Path) -> None:
     Image.fromarray(np.concatenate(rows, axis=0)).save(path)
 
 
-def train(config: TrainConfig) -> list[dict]:
-    """Runs the configured training; returns the logged metric records."""
+def train(config: TrainConfig, *, deadline: float | None = None) -> list[dict]:
+    """Runs the configured training; returns the logged metric records.
+
+    deadline: a `time.monotonic()` time by which the run must have returned: when the next step would end past
+    it, the loop saves a checkpoint of the steps done and returns early (resume with `config.resume=True`)."""
     validate(config)
     run_dir = config.run_dir
     is_main = jax.process_index() == 0
@@ -216,11 +219,12 @@ def train(config: TrainConfig) -> list[dict]:
         metrics_path = run_dir / "metrics.jsonl"
         records: list[dict] = []
         last_log = time.perf_counter()
-        pbar = tqdm.tqdm(range(start, config.num_train_steps), initial=start, total=config.num_train_steps,
-                         disable=not is_main, desc=config.name, dynamic_ncols=True)  # fmt: skip
+        pbar = progress.bar(range(start, config.num_train_steps), initial=start, total=config.num_train_steps,
+                            enabled=is_main, desc=config.name)  # fmt: skip
         # grain reads the next batches on host threads while the device runs this step: batches are pure
         # functions of the step, so prefetching changes no result, and the loop waits only on a slower loader.
         batches = loader.iterate(start, config.num_train_steps, num_threads=config.data.loader_threads)
+        step_began = time.monotonic()
         for step in pbar:
             local = next(batches)
             if step == start and is_main and config.logging.save_camera_views:
@@ -253,9 +257,20 @@ def train(config: TrainConfig) -> list[dict]:
                     with metrics_path.open("a") as f:
                         f.write(json.dumps(record) + "\n")
                     pbar.set_postfix(loss=f"{loss:.4f}", lr=f"{record['learning_rate']:.2e}")
+                    if not pbar.interactive:  # a log file: one plain line per logged step
+                        log.info("step %d/%d loss %.4f grad_norm %.3g lr %.2e %.3f s/step %.1f samples/s",
+                                 done, config.num_train_steps, loss, grad_norm, record["learning_rate"], dt,
+                                 record["samples_per_s"])  # fmt: skip
+            now = time.monotonic()
+            out_of_time = deadline is not None and done < config.num_train_steps and now + (now - step_began) > deadline
+            step_began = now
             if config.checkpoint.enabled and (
-                done % config.checkpoint.save_interval == 0 or done == config.num_train_steps
+                done % config.checkpoint.save_interval == 0 or done == config.num_train_steps or out_of_time
             ):
                 checkpointer.save(done, state, assets)
+            if out_of_time:
+                log.info("stopping at step %d of %d: the deadline is near (resume to continue)", done,
+                         config.num_train_steps)  # fmt: skip
+                break
         checkpointer.close()
     return records

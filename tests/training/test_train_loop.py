@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -78,6 +79,20 @@ def test_resume_is_bitwise_identical(uninterrupted, tmp_path):
     assert all(np.array_equal(got[k], want[k]) for k in want)
 
 
+def test_deadline_stops_early_with_a_checkpoint_that_resumes_bitwise(uninterrupted, tmp_path):
+    """A deadline already past stops the run after its first step with a checkpoint of it (the study's budget);
+    resuming finishes with exactly the uninterrupted run's weights."""
+    base, records = uninterrupted
+    stopped = train(_debug(tmp_path), deadline=time.monotonic())
+    run = tmp_path / "debug" / "t"
+    assert [r["step"] for r in stopped] == [1] and sorted(p.name for p in run.iterdir() if p.name.isdigit()) == ["1"]
+    assert stopped[0]["loss"] == records[0]["loss"]
+    train(_debug(tmp_path, resume=True))
+    got = openpi_io.flatten(openpi_io.load_openpi_params(run / "10"))
+    want = openpi_io.flatten(openpi_io.load_openpi_params(base / "debug" / "t" / "10"))
+    assert all(np.array_equal(got[k], want[k]) for k in want)
+
+
 def test_existing_run_needs_resume_or_overwrite(uninterrupted):
     base, _ = uninterrupted
     with pytest.raises(FileExistsError, match="--resume"):
@@ -143,6 +158,9 @@ def test_train_py_runs_as_a_script(tmp_path):
     assert (tmp_path / "debug" / "cli" / "2" / "params").is_dir(), out.stderr[-2000:]
     lines = (tmp_path / "debug" / "cli" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(x)["step"] for x in lines] == [1, 2]
+    # stderr is not a terminal here, as in a log file: one plain line per logged step, no progress-bar redraws
+    assert "\r" not in out.stderr and "step 1/2 loss" in out.stderr and "step 2/2 loss" in out.stderr, out.stderr
+    assert "warp" not in out.stdout + out.stderr
 
 
 def test_online_rerendering_comes_from_the_data_config(tmp_path):

@@ -1,0 +1,135 @@
+"""Named studies: the learning result end to end, `python -m pointmap_jax.tools.study <name> --out DIR`.
+
+A study is a task set, a demo recipe, a list of arms (registered training configs with overrides), the camera
+protocols and episodes of the evaluation, and the baselines evaluated on the same episodes (the scripted expert
+as the ceiling, the zero and random policies as the floor). Each study's docstring states its command, the
+hardware it was sized for, the expected wall time and, once measured, its result. Copy one to start another.
+"""
+
+import dataclasses
+import difflib
+from collections.abc import Callable
+from typing import Any
+
+from pointmap_jax.training.config import CollectRecipe
+
+BASELINES = ("expert", "zero", "random")
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """One trained policy: `config` (a registered training config) with `overrides`, pairs of a dotted
+    TrainConfig field and its value (`("num_train_steps", 2000)`, `("schedule.decay_steps", 2000)`). The study
+    itself sets the data paths, the image size and the run directory."""
+
+    name: str
+    config: str
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """demos: the collection recipe (its tasks are the study's tasks; seed = the collection stream's seed).
+    protocols: camera protocols of the evaluation (`fixed`, `randomized`, `unseen`). episodes: evaluation
+    episodes per task and protocol, from the evaluation key stream (seed `eval_seed`), in the held-out kitchen
+    styles and object instances (`eval_style`, `eval_instances`) as RoboCasa evaluates. baseline_protocols: the
+    protocols the baselines run under (None: all; they read no camera, so one protocol already gives their
+    numbers, and the others check that). max_steps caps every task's horizon (smoke runs only)."""
+
+    name: str
+    demos: CollectRecipe
+    arms: tuple[Arm, ...]
+    protocols: tuple[str, ...] = ("fixed", "randomized", "unseen")
+    episodes: int = 50
+    execute_steps: int = 25
+    eval_seed: int = 0
+    eval_style: str = "unseen"
+    eval_instances: str = "B"
+    baselines: tuple[str, ...] = BASELINES
+    baseline_protocols: tuple[str, ...] | None = None
+    collect_batch: int = 32
+    max_steps: int | None = None
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        return self.demos.tasks
+
+
+_REGISTRY: dict[str, Callable[[], Study]] = {}
+
+
+def register(fn: Callable[[], Study]) -> Callable[[], Study]:
+    if fn.__name__ in _REGISTRY:
+        raise ValueError(f"study {fn.__name__!r} registered twice")
+    _REGISTRY[fn.__name__] = fn
+    return fn
+
+
+def names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def describe(name: str) -> str:
+    return (_REGISTRY[name].__doc__ or "").strip()
+
+
+def get_study(name: str) -> Study:
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, _REGISTRY, n=3, cutoff=0.5)
+        hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise ValueError(f"Unknown study {name!r}.{hint} Known studies: {', '.join(names())}.")
+    study = _REGISTRY[name]()
+    if study.name != name:
+        raise ValueError(f"study function {name!r} returned a Study named {study.name!r}")
+    return study
+
+
+def _steps(steps: int, batch: int) -> tuple[tuple[str, Any], ...]:
+    """Overrides for a run of `steps` steps at `batch` whose cosine schedule ends with it."""
+    return (("num_train_steps", steps), ("schedule.decay_steps", steps), ("batch_size", batch))
+
+
+@register
+def cpu_drawers() -> Study:
+    """CPU micro-study: RGB vs EE-pointmap micro policies on CloseDrawer and OpenDrawer, trained from scratch on 50
+    demos per task (64 px, `low` camera jitter), evaluated on 20 held-out scenes per task (unseen palettes) with
+    fixed and randomized cameras, against the expert, zero and random policies. The project's standing end-to-end
+    regression check (a benchmark, not a CI test).
+
+    Command: `python -m pointmap_jax.tools.study cpu_drawers --out runs/cpu_drawers`. Hardware: 2-core CPU; about
+    45 minutes for all stages. Sizing: the drawer demos are short (about 40 control steps) and their scenes differ
+    mainly by the arm's init noise, the drawer's opening and the palette, so a 1M-parameter model at 64 px (64
+    tokens per camera with 8 x 8 patches, no upscaling to 224 px; about 1 s per step at batch 32 on the CPU)
+    learns them in under a thousand steps, given the robot state as a continuous token (pi0-style: with pi0.5's
+    discrete state tokens the same model fitted the demos and failed closed-loop). Chunks of 16 actions, 8
+    executed, keep the loop closed; horizons are capped at 160 steps (4x a demo).
+    """
+    arms = tuple(Arm(kind, f"micro_kitchen_{kind}", _steps(800, 32)) for kind in ("rgb", "pointmap"))
+    return Study(
+        name="cpu_drawers",
+        demos=CollectRecipe(("CloseDrawer", "OpenDrawer"), episodes_per_task=50, camera_jitter="low", image_size=64),
+        arms=arms, protocols=("fixed", "randomized"), episodes=20, execute_steps=8, baseline_protocols=("fixed",),
+        collect_batch=50, max_steps=160,
+    )  # fmt: skip
+
+
+@register
+def gpu_doors_drawers() -> Study:
+    """GPU study: RGB vs EE-pointmap small policies (61M parameters, from scratch) on the 6 Doors + Drawers tasks,
+    trained on 50 demos per task (128 px, `low` camera jitter), evaluated with fixed, randomized and unseen cameras,
+    50 held-out scenes per task (unseen palettes and object instances), against the expert, zero and random
+    policies (these read no camera, so they run once, with fixed cameras).
+
+    Command: `python -m pointmap_jax.tools.study gpu_doors_drawers --out runs/gpu_doors_drawers --budget-s 540`,
+    repeated until it exits 0 (each call stops cleanly inside its budget; the next resumes). Hardware: one H100
+    80 GB, sized for one ~25-minute slot of GPU time.
+    """
+    gpu = (("data.loader_threads", 16),)
+    arms = tuple(Arm(kind, f"small_kitchen_{kind}", _steps(3_000, 64) + gpu) for kind in ("rgb", "pointmap"))
+    tasks = ("CloseDoubleDoor", "CloseSingleDoor", "OpenDoubleDoor", "OpenSingleDoor", "CloseDrawer", "OpenDrawer")
+    return Study(
+        name="gpu_doors_drawers",
+        demos=CollectRecipe(tasks, episodes_per_task=50, camera_jitter="low", image_size=128),
+        arms=arms, protocols=("fixed", "randomized", "unseen"), episodes=50, execute_steps=25,
+        baseline_protocols=("fixed",), collect_batch=300,
+    )  # fmt: skip
