@@ -220,9 +220,9 @@ class Policy:
         if ee.shape != (3,) or not np.isfinite(ee).all():
             raise ObservationError(f"observation['ee_pos'] must be finite float [3], got {ee.shape}")
         sample["ee_pos"] = ee
-        if self.tokenizer is not None:
+        if self.tokenizer is not None and "tokenized_prompt" not in obs:
             if not isinstance(obs.get("prompt"), str):
-                raise ObservationError("observation['prompt'] (str) is required")
+                raise ObservationError("observation['prompt'] (str) or 'tokenized_prompt' is required")
             disc = self.config.discrete_state_input
             normed = norm.normalize(state, self.stats["state"], quantile=self.quantile) if disc else None
             sample["tokenized_prompt"], sample["tokenized_prompt_mask"] = self.tokenizer.tokenize(obs["prompt"], normed)
