@@ -15,9 +15,11 @@ import pathlib
 def setup(level: int = logging.INFO) -> None:
     # force: imported libraries (absl, TFDS) may have installed a root handler already, which would make a plain
     # basicConfig a no-op and drop every INFO line
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
-    # orbax and TFDS log through absl at INFO on every checkpoint and dataset open: keep their warnings only
-    logging.getLogger("absl").setLevel(max(level, logging.WARNING))
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+    # INFO from this project only: JAX, orbax and TFDS (through absl) log at INFO on every backend probe,
+    # checkpoint and dataset open, which would bury the progress lines; their warnings still show
+    for name in ("pointmap_jax", "configs", "benchmarks", "__main__"):
+        logging.getLogger(name).setLevel(level)
     import jax
 
     if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
