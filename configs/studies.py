@@ -125,7 +125,7 @@ def gpu_doors_drawers() -> Study:
     80 GB, sized for one ~25-minute slot of GPU time.
     """
     gpu = (("data.loader_threads", 16),)
-    arms = tuple(Arm(kind, f"small_kitchen_{kind}", _steps(3_000, 64) + gpu) for kind in ("rgb", "pointmap"))
+    arms = tuple(Arm(kind, f"small_kitchen_{kind}", _steps(2_000, 64) + gpu) for kind in ("rgb", "pointmap"))
     tasks = ("CloseDoubleDoor", "CloseSingleDoor", "OpenDoubleDoor", "OpenSingleDoor", "CloseDrawer", "OpenDrawer")
     return Study(
         name="gpu_doors_drawers",

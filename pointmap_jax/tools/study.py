@@ -234,9 +234,10 @@ def _train(study: Study, arm, out: pathlib.Path, stages: Stages, budget: Budget)
 
 
 def _eval_units(study: Study) -> list[tuple[str, str]]:
-    """(policy, protocol) pairs in the order they run: the baselines, then each arm."""
+    """(policy, protocol) pairs in the order they run: the baselines, then the arms protocol by protocol (a
+    study cut short still compares every arm on the protocols it reached)."""
     units = [(b, p) for b in study.baselines for p in (study.baseline_protocols or study.protocols)]
-    return units + [(arm.name, p) for arm in study.arms for p in study.protocols]
+    return units + [(arm.name, p) for p in study.protocols for arm in study.arms]
 
 
 def _evaluate(study: Study, policy_name: str, protocol: str, out: pathlib.Path, stages: Stages, budget: Budget,
