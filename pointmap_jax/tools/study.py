@@ -21,6 +21,7 @@ records both seed lists and checks it.
 
 import argparse
 import dataclasses
+import inspect
 import json
 import logging
 import pathlib
@@ -195,10 +196,6 @@ def _stats(out: pathlib.Path, stages: Stages, budget: Budget) -> None:
     for problem in problems:
         log.warning("norm stats: %s", problem)
     stages.record("stats", time.monotonic() - start, True, problems=problems)
-
-
-def _run_dir(config) -> pathlib.Path:
-    return config.run_dir
 
 
 def _latest_step(run_dir: pathlib.Path) -> int | None:
@@ -381,7 +378,8 @@ def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
     head = f"| policy | {' | '.join(study.protocols)} |\n| --- |" + " ---: |" * len(study.protocols)
     lines = [
         f"# Study `{study.name}`", "",
-        registry.describe(study.name).split("\n\n")[0] if study.name in registry.names() else "", "",
+        inspect.cleandoc(registry.describe(study.name)).split("\n\n")[0] if study.name in registry.names() else "",
+        "",
         f"Success rate (%) averaged over {len(study.tasks)} tasks x {study.episodes} episodes, with the 95% Wilson "
         "interval over the pooled episodes in brackets. Baselines: the scripted expert (privileged state, the "
         "ceiling), zero actions and uniform random actions (the floor); they read no camera.", "", head,
@@ -413,6 +411,9 @@ def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
               f"`{study.eval_style}` and object instances `{study.eval_instances}`); shared reset keys: "
               f"{scenes['shared_reset_keys']}.", "", "Wall time per stage:", "", "| stage | wall (s) | runs |",
               "| --- | ---: | ---: |"]  # fmt: skip
+    order = ["collect", "stats", *[f"train/{a.name}" for a in study.arms],
+             *[f"eval/{p}/{q}" for p, q in _eval_units(study)], "report"]  # fmt: skip
+    stage_records = sorted(stage_records, key=lambda r: order.index(r["stage"]) if r["stage"] in order else len(order))
     for rec in stage_records:
         lines.append(f"| {rec['stage']} | {rec['wall_s']:.1f} | {len(rec['runs'])} |")
     total = sum(rec["wall_s"] for rec in stage_records)

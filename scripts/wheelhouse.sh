@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Downloads the wheels an offline GPU machine needs to run pointmap_jax when it already has JAX (with CUDA),
+# NumPy, SciPy and Pillow installed but no package registry: flax, optax, orbax, MuJoCo + MJX, TFDS and their
+# pure dependencies, at the versions of requirements.lock, for CPython 3.12 on x86-64 Linux.
+#
+#   bash scripts/wheelhouse.sh [DIR]          # default DIR: .whl (git-ignored)
+#   # on the offline machine, from the repo root:
+#   python3 -m pip install --no-index --no-deps --target /tmp/site DIR/*.whl && export PYTHONPATH=/tmp/site:$PWD
+#
+# JAX, NumPy and the CUDA plugins are left out on purpose: the machine's own builds match its driver. MJX's
+# bundled test models (6.5 MB of meshes) are stripped from its wheel; nothing imports them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DIR=${1:-.whl}
+mkdir -p "$DIR"
+PACKAGES=(
+  absl-py aiofiles array-record attrs cloudpickle dm-tree docstring-parser einops etils flax fsspec
+  googleapis-common-protos grain humanize immutabledict importlib-resources markdown-it-py mdurl msgpack
+  mujoco mujoco-core mujoco-mjx optax orbax-checkpoint portpicker prometheus-client protobuf psutil pygments
+  pyyaml rich shtab simple-parsing simplejson six tensorflow-datasets tensorflow-metadata tensorstore termcolor
+  toml tqdm treescope trimesh typeguard typing-extensions tyro wrapt zipp
+)
+PLATFORMS=(--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_24_x86_64
+           --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform manylinux1_x86_64)
+for name in "${PACKAGES[@]}"; do
+  pin=$(grep -i "^${name}==" requirements.lock || true)
+  if [ -z "$pin" ]; then
+    echo "wheelhouse: $name is not in requirements.lock" >&2
+    exit 1
+  fi
+  python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: --python-version 3.12 \
+    --implementation cp "${PLATFORMS[@]}" -d "$DIR" "$pin"
+done
+# promise (a TFDS dependency) is published as a source distribution only: build its pure-Python wheel
+pin=$(grep -i "^promise==" requirements.lock)
+python3 -m pip wheel --quiet --disable-pip-version-check --no-deps -w "$DIR" "$pin"
+for wheel in "$DIR"/mujoco_mjx-*.whl; do
+  zip -q -d "$wheel" 'mujoco/mjx/test_data/*' || true
+done
+du -sh "$DIR"
