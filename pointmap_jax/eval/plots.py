@@ -9,26 +9,26 @@ from PIL import Image, ImageDraw, ImageFont
 
 # Tableau-10 colours: distinguishable, and the usual look of such figures.
 PALETTE = ("#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948", "#b07aa1", "#ff9da7", "#9c755f")
-_MARGIN = {"left": 70, "right": 20, "top": 40, "bottom": 60}
+_MARGIN = {"left": 70, "right": 20, "top": 58, "bottom": 60}
 
 
 def _font(size: int) -> ImageFont.ImageFont:
     return ImageFont.load_default(size=size)
 
 
-def _axes(draw, box, y_range, y_label, title, fonts, y_ticks):
+def _axes(draw, box, y_range, y_label, title, fonts, y_ticks, tick_label=lambda v: f"{v:g}"):
     """Frame, horizontal grid and y tick labels of the plot area `box` (x0, y0, x1, y1) in pixels."""
     x0, y0, x1, y1 = box
     lo, hi = y_range
     for tick in y_ticks:
         y = y1 - (tick - lo) / (hi - lo) * (y1 - y0)
         draw.line([(x0, y), (x1, y)], fill="#dddddd")
-        label = f"{tick:g}"
+        label = tick_label(tick)
         w = draw.textlength(label, font=fonts["small"])
         draw.text((x0 - 6 - w, y - 7), label, fill="black", font=fonts["small"])
     draw.rectangle(box, outline="black")
-    draw.text((x0, 10), title, fill="black", font=fonts["title"])
-    draw.text((6, y0 - 24), y_label, fill="black", font=fonts["small"])
+    draw.text((x0, 8), title, fill="black", font=fonts["title"])
+    draw.text((6, y0 - 20), y_label, fill="black", font=fonts["small"])
 
 
 def _nice_ticks(lo: float, hi: float, count: int = 5) -> list[float]:
@@ -109,7 +109,8 @@ def line_chart(
     pad = 0.05 * max(y_hi - y_lo, 1e-6)
     y_lo, y_hi = y_lo - pad, y_hi + pad
     ticks = _nice_ticks(y_lo, y_hi)
-    _axes(draw, box, (y_lo, y_hi), y_label + (" (log10)" if log_y else ""), title, fonts, ticks)
+    tick_label = (lambda v: f"{10**v:.3g}") if log_y else (lambda v: f"{v:g}")
+    _axes(draw, box, (y_lo, y_hi), y_label + (" (log scale)" if log_y else ""), title, fonts, ticks, tick_label)
     for tick in _nice_ticks(x_lo, x_hi):
         x = x0 + (tick - x_lo) / (x_hi - x_lo) * (x1 - x0)
         label = f"{tick:g}"
