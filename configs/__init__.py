@@ -60,8 +60,8 @@ TINY_MODEL = Pi0Config.from_variants(
 # Models trained from scratch on kitchen demos with the word-hash prompt tokenizer (no PaliGemma tokenizer here)
 # read the robot state as pi0 does, one continuous token (state_proj): pi0.5's 256-bin state tokens are
 # independent embeddings that a model trained from scratch on a few demos never learns to interpolate between
-# (measured on the CPU micro-study's data: the discrete-state micro model fitted the demos, loss 0.03, and
-# succeeded in 1 of 20 closed-loop drawer episodes; the same model with a state token, 11 of 20).
+# (measured on the CPU micro-study's drawer data: the discrete-state micro model fitted the demos, loss 0.03, and
+# succeeded in none of 20 held-out closed-loop episodes; the same model with a state token in 11 of 20).
 # Small: SigLIP S/16 on 128 px images (64 tokens per camera), 512-wide 8-layer prefix, 256-wide expert: 61M
 # parameters (+22M for a geometry tower) for fast research-fidelity studies on one GPU.
 SMALL_MODEL = Pi0Config(

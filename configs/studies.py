@@ -103,8 +103,13 @@ def cpu_drawers() -> Study:
     learns them in under a thousand steps, given the robot state as a continuous token (pi0-style: with pi0.5's
     discrete state tokens the same model fitted the demos and failed closed-loop). Each predicted chunk of 16
     actions is executed whole (re-planning after 4 or 8 steps switched between the chunks' modes: the RGB arm
-    opened the drawer in 6 of 20 held-out scenes at 4 or 8 executed steps, 11 of 20 at 16); horizons are capped
-    at 160 steps (3x the longest demo).
+    opened the drawer in 6 of the 20 held-out scenes at 4 and at 8 executed steps, in 10 at 16); horizons are
+    capped at 160 steps (3x the longest demo).
+
+    Result (2026-12-17, 2-core CPU, 56 min; results/studies/cpu_drawers): success at fixed / randomized cameras,
+    95% Wilson intervals over 40 episodes: RGB 70.0% [55, 82] / 70.0% [55, 82]; EE pointmap 62.5% [47, 76] /
+    57.5% [42, 71]; expert 100% [91, 100]; zero 0% [0, 9]; random 2.5% [0, 13]. Per task (fixed): CloseDrawer
+    RGB 90%, pointmap 100%; OpenDrawer RGB 50%, pointmap 25%.
     """
     arms = tuple(Arm(kind, f"micro_kitchen_{kind}", _steps(800, 32)) for kind in ("rgb", "pointmap"))
     return Study(

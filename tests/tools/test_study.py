@@ -77,13 +77,13 @@ def test_wilson_interval_matches_the_quadratic_it_solves():
 
 
 def test_bad_specs_are_explained(tmp_path):
-    with pytest.raises(ValueError, match="Unknown study 'cpu_drawer'.*Did you mean 'cpu_drawers'"):
+    with pytest.raises(ValueError, match=r"Unknown study 'cpu_drawer'.*Did you mean 'cpu_drawers'"):
         studies.get_study("cpu_drawer")
-    with pytest.raises(SystemExit, match="Known studies: .*cpu_drawers"):
+    with pytest.raises(SystemExit, match=r"Known studies: .*cpu_drawers"):
         runner.main(["no_such_study", "--out", str(tmp_path)])
-    with pytest.raises(ValueError, match="arm 'x'.*Unknown config 'micro_kitchen_rbg'.*micro_kitchen_rgb"):
+    with pytest.raises(ValueError, match=r"arm 'x'.*Unknown config 'micro_kitchen_rbg'.*micro_kitchen_rgb"):
         runner.validate_study(dataclasses.replace(TINY, arms=(Arm("x", "micro_kitchen_rbg"),)))
-    with pytest.raises(ValueError, match="has no field 'num_steps'.*num_train_steps"):
+    with pytest.raises(ValueError, match=r"has no field 'num_steps'.*num_train_steps"):
         runner.validate_study(dataclasses.replace(TINY, arms=(Arm("x", "micro_kitchen_rgb", (("num_steps", 1),)),)))
     with pytest.raises(ValueError, match=r"protocols \['moving'\] are not among"):
         runner.validate_study(dataclasses.replace(TINY, protocols=("fixed", "moving")))
