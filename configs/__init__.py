@@ -8,7 +8,7 @@ import dataclasses
 import difflib
 from collections.abc import Callable
 
-from pointmap_jax.models.gemma import GemmaConfig
+from pointmap_jax.models.gemma import GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig, decode_variant
@@ -53,9 +53,11 @@ def get_config(name: str) -> TrainConfig:
 
 
 # -- model building blocks ----------------------------------------------------------------------------------
-TINY_MODEL = Pi0Config.from_variants(
-    paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=True,
-    action_dim=8, action_horizon=10, max_token_len=24, vocab_size=1024, dtype="float32",
+# openpi's "dummy" widths; SigLIP on 64 px images in 16 x 16 patches (16 tokens per camera): debug runs and tests.
+TINY_MODEL = Pi0Config(
+    pi05=True, action_dim=8, action_horizon=10, max_token_len=24, vocab_size=1024, dtype="float32",
+    paligemma=gemma_variant("dummy"), action_expert=gemma_variant("dummy"),
+    siglip=decode_variant("dummy/16", image_size=64),
 )  # fmt: skip
 # Models trained from scratch on kitchen demos with the word-hash prompt tokenizer (no PaliGemma tokenizer here)
 # read the robot state as pi0 does, one continuous token (state_proj): pi0.5's 256-bin state tokens are

@@ -36,7 +36,14 @@ def _has_gpu() -> bool:
         return False
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
+    # xdist (--dist loadgroup): a module's tests run in one worker, so its module fixtures are built once; modules
+    # that declare the same XDIST_GROUP share a worker too, and with it the kitchens and programs they compile
+    # (rollout._env, collect._env and their jitted functions are cached per process: a second compile is free)
+    for item in items:
+        group = getattr(item.module, "XDIST_GROUP", None) or item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))
     if _has_gpu():
         return
     skip_gpu = pytest.mark.skip(reason="needs a GPU (run with POINTMAP_TEST_GPU=1 on the GPU machine)")

@@ -12,6 +12,9 @@ import pytest
 from pointmap_jax.eval import cli, rollout
 from pointmap_jax.sim import seeds
 
+# The tiny study (tests/tools/test_study.py) evaluates the same tasks, size, batch and chunk length: in one
+# worker the evaluation programs compile once.
+XDIST_GROUP = "kitchen_small"
 TASKS = "CloseDrawer,TurnOnMicrowave"
 COMMON = ["--tasks", TASKS, "--episodes", "2", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
 

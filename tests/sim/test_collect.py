@@ -32,6 +32,12 @@ def demos() -> DemoDataset:
     return DemoDataset(DEBUG_DATA, horizon=10)
 
 
+# The tiny study (tests/tools/test_study.py) collects with the same tasks, size and batch: in one worker the
+# collection programs compile once.
+XDIST_GROUP = "kitchen_small"
+TASKS = ["CloseDrawer", "TurnOnMicrowave"]
+
+
 def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
     out = tmp_path / "demos"
 
@@ -40,16 +46,18 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
 
     monkeypatch.setattr(DatasetWriter, "finalize", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        collect_mod.collect(["CloseDrawer"], 1, "low", out, image_size=32, batch=2, progress=False)
+        collect_mod.collect(TASKS, 1, "low", out, image_size=32, batch=2, progress=False)
     staged = DatasetWriter(out, image_size=(32, 32)).staged()
-    assert len(staged) == 1 and staged[0]["scene"]["task"] == "CloseDrawer"
+    assert [m["scene"]["task"] for m in staged] == TASKS
+    assert all(m["seed"][0] == "collect" for m in staged)  # the collection key stream, never evaluation's
     monkeypatch.undo()
-    summary = collect_mod.collect(["CloseDrawer"], 1, "low", out, image_size=32, batch=2, progress=False)
-    assert summary["tasks"]["CloseDrawer"] == {"attempts": 1, "successes": 1, "success_rate": 1.0}  # no re-run
+    summary = collect_mod.collect(TASKS, 1, "low", out, image_size=32, batch=2, progress=False)
+    for task in TASKS:  # no re-run
+        assert summary["tasks"][task] == {"attempts": 1, "successes": 1, "success_rate": 1.0}
     assert 0 < summary["resumed_wall_s"] <= summary["wall_s"]  # the first run's batch counts in the wall time
     assert json.loads((out / "collection.json").read_text())["short"] == {}
     ds = DemoDataset(out, horizon=4)
-    assert [e["seed"] for e in ds.episodes] == [staged[0]["seed"]]
+    assert [e["seed"] for e in ds.episodes] == [m["seed"] for m in staged]
     last = ds.record(len(ds) - 1)
     assert last["is_last"] and last["is_terminal"] and not ds.record(0)["is_terminal"]
     assert ds[0]["prompt"].startswith("close")

@@ -16,9 +16,14 @@ from pointmap_jax.training.config import CollectRecipe
 
 _TRAIN = (("num_train_steps", 4), ("schedule.decay_steps", 4), ("batch_size", 8), ("checkpoint.save_interval", 2),
           ("logging.log_interval", 1))  # fmt: skip
+# Collection and evaluation exactly as tests/sim/test_collect.py and tests/eval/test_eval.py run them (tasks, image
+# size, batch, chunk length; the horizon cap is not compiled in), in their xdist group: their compiled kitchen
+# programs are reused, and this test compiles little besides the micro model.
+XDIST_GROUP = "kitchen_small"
 TINY = Study(
-    name="tiny", demos=CollectRecipe(("CloseDrawer",), episodes_per_task=2, camera_jitter="low", image_size=32),
-    arms=(Arm("rgb", "micro_kitchen_rgb", _TRAIN),), protocols=("fixed", "randomized"), episodes=2, execute_steps=5,
+    name="tiny",
+    demos=CollectRecipe(("CloseDrawer", "TurnOnMicrowave"), episodes_per_task=1, camera_jitter="low", image_size=32),
+    arms=(Arm("rgb", "micro_kitchen_rgb", _TRAIN),), protocols=("fixed", "unseen"), episodes=2, execute_steps=25,
     baselines=("zero", "expert"), baseline_protocols=("fixed",), collect_batch=2, max_steps=10,
 )  # fmt: skip
 
@@ -33,22 +38,22 @@ def uninterrupted(tmp_path_factory):
 def test_study_runs_end_to_end_and_reports(uninterrupted):
     out = uninterrupted
     results = json.loads((out / "results.json").read_text())
-    assert results["policies"] == ["rgb", "zero", "expert"] and results["tasks"] == ["CloseDrawer"]
-    # every (policy, protocol) unit: 2 episodes; the baselines only where the study runs them
+    assert results["policies"] == ["rgb", "zero", "expert"] and results["tasks"] == ["CloseDrawer", "TurnOnMicrowave"]
+    # every (policy, protocol) unit: 2 episodes per task; the baselines only where the study runs them
     units = {(e["policy"], e["protocol"]) for e in results["episodes"]}
-    assert units == {("rgb", "fixed"), ("rgb", "randomized"), ("zero", "fixed"), ("expert", "fixed")}
-    assert len(results["episodes"]) == 8 and all(0 < e["steps"] <= 10 for e in results["episodes"])
+    assert units == {("rgb", "fixed"), ("rgb", "unseen"), ("zero", "fixed"), ("expert", "fixed")}
+    assert len(results["episodes"]) == 16 and all(0 < e["steps"] <= 10 for e in results["episodes"])
     zero, expert = results["summary"]["zero"]["fixed"]["average"], results["summary"]["expert"]["fixed"]["average"]
-    assert zero["success_rate"] == 0.0 and zero["ci95"] == pytest.approx(list(tables.wilson_interval(0, 2)))
-    assert expert["episodes"] == 2
+    assert zero["success_rate"] == 0.0 and zero["ci95"] == pytest.approx(list(tables.wilson_interval(0, 4)))
+    assert expert["episodes"] == 4 and set(results["summary"]["expert"]["fixed"]["tasks"]) == set(TINY.tasks)
     # evaluation scenes come from their own key stream: none is a demo's
     scenes = results["scenes"]
     assert len(scenes["demo_seeds"]) == 2 and {tuple(s[:1]) for s in scenes["demo_seeds"]} == {("collect",)}
-    assert len(scenes["eval_seeds"]) == 2 and {tuple(s[:1]) for s in scenes["eval_seeds"]} == {("eval",)}
+    assert len(scenes["eval_seeds"]) == 4 and {tuple(s[:1]) for s in scenes["eval_seeds"]} == {("eval",)}
     assert scenes["shared_reset_keys"] == 0
     assert results["training"]["rgb"]["steps"] == 4
     table = (out / "results.md").read_text()
-    assert "| zero | 0.0 [0, 66] | - |" in table and "| train/rgb |" in table and "| **total** |" in table
+    assert "| zero | 0.0 [0, 49] | - |" in table and "| train/rgb |" in table and "| **total** |" in table
     for name in ("results.png", "training.png"):
         image = np.asarray(Image.open(out / name).convert("L"))
         assert image.shape[0] > 300 and image.min() < 50  # drawn, not blank
