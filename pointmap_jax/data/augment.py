@@ -54,7 +54,6 @@ def warp_camera(key, rgb, depth, intrinsics, cam_to_base, config: AugmentConfig 
     ])  # fmt: skip
     rot = _roll(angle)
     # Output pixel -> ray of the new camera -> ray of the old camera (same z) -> pixel of the cropped image.
-    u, v = geo.pixel_grid(h, w)
     rays = geo.unproject(jnp.ones((h, w), jnp.float32), k_new) @ rot.T
     uv_crop, _ = geo.project(rays, k_new)
     src_u, src_v = s * uv_crop[..., 0] + off_x, s * uv_crop[..., 1] + off_y
@@ -71,7 +70,7 @@ def warp_camera(key, rgb, depth, intrinsics, cam_to_base, config: AugmentConfig 
 def color_jitter(key, rgb, config: AugmentConfig = AugmentConfig()):
     """Brightness, contrast and saturation jitter of one uint8 image [H, W, 3] (torchvision semantics)."""
     kb, kc, ks = jax.random.split(key, 3)
-    draw = lambda k, r: jax.random.uniform(k, (), minval=1 - r, maxval=1 + r)  # noqa: E731
+    draw = lambda k, r: jax.random.uniform(k, (), minval=1 - r, maxval=1 + r)
     x = rgb.astype(jnp.float32) / 255.0
     x = jnp.clip(x * draw(kb, config.brightness), 0, 1)
     gray = x @ jnp.asarray([0.299, 0.587, 0.114])

@@ -72,7 +72,9 @@ def read_episode(folder: pathlib.Path, depth_scale_m: float) -> tuple[dict, dict
         elif cam in meta.get("cam_to_base", {}):
             pose = np.broadcast_to(np.asarray(meta["cam_to_base"][cam], np.float32), (steps, 4, 4)).copy()
         else:
-            raise KeyError(f"{folder}: no extrinsics for `{cam}` (steps.npz `cam_to_base_{cam}` or meta.json `cam_to_base`).")
+            raise KeyError(
+                f"{folder}: no extrinsics for `{cam}` (steps.npz `cam_to_base_{cam}` or meta.json `cam_to_base`)."
+            )
         rgb = np.stack([_read_png(folder / cam / "rgb" / f"{t:06d}.png", depth=False) for t in range(steps)])
         depth = np.stack([
             _depth_mm(_read_png(folder / cam / "depth" / f"{t:06d}.png", depth=True), depth_scale_m,
@@ -80,7 +82,9 @@ def read_episode(folder: pathlib.Path, depth_scale_m: float) -> tuple[dict, dict
             for t in range(steps)
         ])  # fmt: skip
         if depth.shape != rgb.shape[:3]:
-            raise ValueError(f"{folder}: `{cam}` depth {depth.shape[1:]} and RGB {rgb.shape[1:3]} differ; align depth to colour.")
+            raise ValueError(
+                f"{folder}: `{cam}` depth {depth.shape[1:]} and RGB {rgb.shape[1:3]} differ; align depth to colour."
+            )
         k = np.broadcast_to(np.asarray(meta["intrinsics"][cam], np.float32), (steps, 3, 3)).copy()
         observation[cam] = {"rgb": rgb, "depth": depth, "intrinsics": k, "cam_to_base": pose}
     episode = {
@@ -88,7 +92,8 @@ def read_episode(folder: pathlib.Path, depth_scale_m: float) -> tuple[dict, dict
         "language_instruction": meta["language_instruction"],
         "sim": {"qpos": np.zeros((steps, 0), np.float32), "qvel": np.zeros((steps, 0), np.float32)},
     }  # fmt: skip
-    info = {"source": str(folder), "success": bool(meta.get("success", True)), "scene": {"task": meta.get("task", "real")},
+    info = {"source": str(folder), "success": bool(meta.get("success", True)),
+            "scene": {"task": meta.get("task", "real")},
             "camera": {"jitter": "real"}, "depth_scale_m": depth_scale_m}  # fmt: skip
     return episode, info
 
@@ -115,7 +120,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--src", required=True, help="folder of episode folders (layout in the module docstring)")
     parser.add_argument("--out", required=True)
-    parser.add_argument("--depth-scale-m", type=float, default=0.001, help="metres per depth PNG unit (RealSense: 0.001)")
+    parser.add_argument(
+        "--depth-scale-m", type=float, default=0.001, help="metres per depth PNG unit (RealSense: 0.001)"
+    )
     args = parser.parse_args(argv)
     print(f"wrote {import_folder(args.src, args.out, depth_scale_m=args.depth_scale_m)}")
     return 0

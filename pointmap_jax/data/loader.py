@@ -45,7 +45,8 @@ def to_model_batch(
     Keys: image/<slot> uint8 [B, H, W, 3], image_mask/<slot>, depth/<slot> [B, H, W] metres,
     intrinsics/<slot> [B, 3, 3], cam_to_base/<slot> [B, 4, 4], ee_pos [B, 3], state [B, action_dim],
     tokenized_prompt(_mask) [B, L], and (when the samples have them) actions [B, H, action_dim]. A slot whose
-    camera is absent gets zeros and mask False. With action_frame_camera, actions are rotated into that camera's frame (OC-VLA) first.
+    camera is absent gets zeros and mask False. With action_frame_camera, actions are rotated into that camera's
+    frame (OC-VLA) first.
     """
     first = samples[0]["cameras"]
     batch: dict[str, np.ndarray] = {}

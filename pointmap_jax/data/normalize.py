@@ -23,7 +23,12 @@ class NormStats:
 
     @classmethod
     def from_json(cls, data: dict) -> "NormStats":
-        return cls(**{k: None if data.get(k) is None else np.asarray(data[k], np.float32) for k in ("mean", "std", "q01", "q99")})
+        return cls(
+            **{
+                k: None if data.get(k) is None else np.asarray(data[k], np.float32)
+                for k in ("mean", "std", "q01", "q99")
+            }
+        )
 
 
 def compute_stats(values: np.ndarray) -> NormStats:

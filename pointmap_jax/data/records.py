@@ -25,7 +25,7 @@ def features(image_size: tuple[int, int], cameras: tuple[str, ...], action_dim: 
 
     h, w = image_size
     tensor = tfds.features.Tensor
-    camera = lambda: tfds.features.FeaturesDict({  # noqa: E731
+    camera = lambda: tfds.features.FeaturesDict({
         "rgb": tfds.features.Image(shape=(h, w, 3), encoding_format="png"),
         "depth": tensor(shape=(h, w), dtype=np.uint16, encoding=tfds.features.Encoding.ZLIB),
         "intrinsics": tensor(shape=(3, 3), dtype=np.float32),

@@ -48,9 +48,10 @@ class SyntheticKitchen:
         target = np.array([rng.uniform(0.4, 0.8), rng.uniform(-0.3, 0.3), COUNTER_HEIGHT_M])
         ee = np.array([rng.uniform(0.3, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(1.0, 1.3)])
         k = geo.intrinsics_from_fovy(60.0, self.size, self.size).astype(np.float64)
+        table = np.array([0.6, 0.0, 0.92])
         poses = {
-            "agentview_left": _look_at(np.array([-0.5, 0.35, 1.75]) + rng.normal(0, 0.05, 3), np.array([0.6, 0.0, 0.92])),
-            "agentview_right": _look_at(np.array([-0.5, -0.35, 1.75]) + rng.normal(0, 0.05, 3), np.array([0.6, 0, 0.92])),
+            "agentview_left": _look_at(np.array([-0.5, 0.35, 1.75]) + rng.normal(0, 0.05, 3), table),
+            "agentview_right": _look_at(np.array([-0.5, -0.35, 1.75]) + rng.normal(0, 0.05, 3), table),
             "wrist": _look_at(ee + np.array([0.0, 0.0, 0.05]), ee + np.array([0.15, 0.0, -1.0])),
         }  # fmt: skip
         sample = {"cameras": {}}

@@ -18,7 +18,12 @@ def augmented():
     samples = [ds[i] for i in range(4)]
     batch = {}
     for slot, cam in (("base_0_rgb", "agentview_left"), ("left_wrist_0_rgb", "wrist")):
-        for field, key in (("rgb", "image"), ("depth", "depth"), ("intrinsics", "intrinsics"), ("cam_to_base", "cam_to_base")):
+        for field, key in (
+            ("rgb", "image"),
+            ("depth", "depth"),
+            ("intrinsics", "intrinsics"),
+            ("cam_to_base", "cam_to_base"),
+        ):
             batch[f"{key}/{slot}"] = np.stack([s["cameras"][cam][field] for s in samples])
     batch["image/base_0_rgb"][:, :4] = 0  # paint a band black and punch depth holes under it
     batch["depth/base_0_rgb"][:, :4] = 0.0

@@ -73,7 +73,12 @@ def test_write_read_round_trip_is_bit_exact(written):
     for e, ep in enumerate(episodes):
         for t in range(len(ep["action"])):
             rec = ds.record(i)
-            assert (rec["episode_id"], rec["step"], rec["is_first"], rec["is_last"]) == (e, t, t == 0, t == len(ep["action"]) - 1)
+            assert (rec["episode_id"], rec["step"], rec["is_first"], rec["is_last"]) == (
+                e,
+                t,
+                t == 0,
+                t == len(ep["action"]) - 1,
+            )
             for cam in schema.CAMERAS:
                 for field in ("rgb", "depth", "intrinsics", "cam_to_base"):
                     got, want = rec["observation"][cam][field], ep["observation"][cam][field][t]
@@ -85,8 +90,8 @@ def test_write_read_round_trip_is_bit_exact(written):
             assert np.array_equal(rec["sim"]["qvel"], ep["sim"]["qvel"][t])
             i += 1
     sample = ds[5]  # episode 1, step 1
-    np.testing.assert_array_equal(sample["cameras"]["wrist"]["depth"],
-                                  (episodes[1]["observation"]["wrist"]["depth"][1] / 1000.0).astype(np.float32))  # fmt: skip
+    want = (episodes[1]["observation"]["wrist"]["depth"][1] / 1000.0).astype(np.float32)
+    np.testing.assert_array_equal(sample["cameras"]["wrist"]["depth"], want)
     assert sample["cameras"]["wrist"]["depth"][0, 0] == 0.0 and sample["prompt"] == "open the drawer"
     ep = episodes[1]["observation"]
     rot = np.asarray(geo.quat_to_mat(ep["ee_quat"][1]), np.float64)
@@ -143,7 +148,10 @@ def test_a_bad_step_is_refused_naming_it(tmp_path, field, corrupt, message):
         writer.add_episode(bad, {"seed": 1})
     assert len(writer.staged()) == 1  # nothing of the bad episode was written
     assert sorted(p.name for p in writer.staging.glob("episode_*")) == [
-        "episode_000000.array_record", "episode_000000.index.npz", "episode_000000.json"]
+        "episode_000000.array_record",
+        "episode_000000.index.npz",
+        "episode_000000.json",
+    ]
 
 
 def test_worker_processes_write_the_same_dataset(written, tmp_path):
@@ -167,7 +175,7 @@ def test_worker_processes_write_the_same_dataset(written, tmp_path):
 def test_float_depth_checks_before_quantisation():
     with pytest.raises(schema.StepError, match="NaN/inf; mark holes with 0"):
         schema.check_depth_m(np.array([[1.0, np.nan]]), where="episode 3 camera wrist")
-    with pytest.raises(schema.StepError, match="exceeds 65.535 m"):
+    with pytest.raises(schema.StepError, match=r"exceeds 65\.535 m"):
         schema.check_depth_m(np.array([[850.0]]), where="x")
     np.testing.assert_array_equal(schema.depth_to_mm(np.array([0.0, 0.0004, 0.0016, 1.2345])), [0, 0, 2, 1234])
 
@@ -187,7 +195,7 @@ def test_staged_episodes_survive_an_interruption(tmp_path):
     assert len(DemoDataset(tmp_path, horizon=2)) == 4
     with pytest.raises(FileExistsError, match="already holds a finished dataset"):
         DatasetWriter(tmp_path, image_size=SIZE)
-    with pytest.raises(FileNotFoundError, match="pointmap_jax.sim.collect"):
+    with pytest.raises(FileNotFoundError, match=r"pointmap_jax\.sim\.collect"):
         DemoDataset(tmp_path / "nowhere", horizon=2)
 
 

@@ -22,7 +22,10 @@ def dataset():
 
 
 def _loader(dataset, **kw):
-    stats = {"state": norm.compute_stats(dataset.index["state"]), "actions": norm.compute_stats(dataset.index["action"])}
+    stats = {
+        "state": norm.compute_stats(dataset.index["state"]),
+        "actions": norm.compute_stats(dataset.index["action"]),
+    }
     return Loader(dataset, global_batch=4, seed=5, camera_slots=KITCHEN_CAMERA_SLOTS, stats=stats, quantile=True,
                   action_dim=8, **kw)  # fmt: skip
 
