@@ -184,7 +184,7 @@ def import_dataset(src: str | pathlib.Path, out: str | pathlib.Path, *, camera_m
     return writer.finalize(description=f"Imported from the LeRobot v3.0 dataset {root}.")
 
 
-def _parse_map(text: str | None) -> dict[str, str]:
+def parse_camera_map(text: str | None) -> dict[str, str]:
     if not text:
         return {}
     pairs = [p.split("=", 1) for p in text.split(",") if p.strip()]
@@ -203,7 +203,7 @@ def main(argv=None) -> int:
     parser.add_argument("--extrinsics", default="cam_to_base", choices=("cam_to_base", "base_to_cam"))
     parser.add_argument("--camera-axes", default="opencv", choices=("opencv", "opengl"))
     args = parser.parse_args(argv)
-    path = import_dataset(args.src, args.out, camera_map=_parse_map(args.camera_map), depth_unit=args.depth_unit,
+    path = import_dataset(args.src, args.out, camera_map=parse_camera_map(args.camera_map), depth_unit=args.depth_unit,
                           allow_lossy_depth=args.allow_lossy_depth, extrinsics=args.extrinsics,
                           camera_axes=args.camera_axes)  # fmt: skip
     print(f"wrote {path}")

@@ -22,6 +22,7 @@ from pointmap_jax.data.import_lerobot import import_dataset
 from pointmap_jax.data.lerobot_layout import LeRobotFormatError
 from pointmap_jax.training.train_loop import train
 
+XDIST_GROUP = "data_import"  # with test_robomimic: the two train.py runs share one compiled training step
 DEBUG_DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "kitchen_debug"
 
 
