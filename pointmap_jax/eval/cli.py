@@ -6,6 +6,7 @@ import pathlib
 import time
 
 from pointmap_jax.eval import rollout, tables
+from pointmap_jax.training import tracking
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -25,6 +26,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--videos", type=int, default=0, help="episodes per task written to OUT/videos as mp4")
     parser.add_argument("--tokenizer", help="PaliGemma SentencePiece model, for checkpoints that take text prompts")
     parser.add_argument("--out", default="eval_out")
+    parser.add_argument("--wandb", action="store_true", help="also log the table and videos to Weights & Biases")
+    parser.add_argument("--wandb-project", default="pointmap_jax")
+    parser.add_argument("--wandb-mode", choices=("online", "offline"), help="default: WANDB_MODE's (online)")
     args = parser.parse_args(argv)
     if (args.checkpoint is None) == (args.policy is None):
         parser.error("give exactly one of --checkpoint DIR or --policy {expert,random,zero}")
@@ -49,6 +53,25 @@ def load_policy(checkpoint: str, tokenizer: str | None = None):
     return policy, prompt_fn
 
 
+def _track(args, run: dict, summary: dict, episodes: list[dict], out: pathlib.Path) -> None:
+    """With --wandb: one wandb `eval` run (in OUT) with the success table, the average and the videos."""
+    name = f"eval {args.config or args.policy or ''} {args.cameras}".strip()
+    tracker = tracking.start(out, enabled=args.wandb, name=name, config=run, project=args.wandb_project,
+                             mode=args.wandb_mode, job_type="eval")  # fmt: skip
+    if not tracker.enabled:
+        return
+    rows = [
+        [task, tables.TASK_CATEGORY[task], t["episodes"], t["success_rate"]] for task, t in summary["tasks"].items()
+    ]
+    tracker.table("success", ["task", "category", "episodes", "success_rate"], rows)
+    for ep in episodes:
+        if "video" in ep:
+            tracker.video(f"videos/{ep['task']}", ep["video"])
+    tracker.summary({"average_success": summary["average"], **{f"success/{c}": r for c, r in
+                                                                summary["categories"].items()}})  # fmt: skip
+    tracker.finish()
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     config = rollout.EvalConfig(
@@ -65,6 +88,7 @@ def main(argv=None) -> dict:
     run = {"config": args.config, "checkpoint": args.checkpoint, "policy": args.policy or "checkpoint",
            "eval": {k: v for k, v in vars(config).items()}, "wall_s": wall}  # fmt: skip
     (out / "run.json").write_text(json.dumps(run, indent=2, default=list))
+    _track(args, run, summary, episodes, out)
     print(tables.markdown_table(summary))
     print(f"{len(episodes)} episodes in {wall:.1f} s; results in {out}/")
     return summary

@@ -94,6 +94,10 @@ class CheckpointConfig:
 class LoggingConfig:
     log_interval: int = 100
     save_camera_views: bool = True
+    # Weights & Biases (with TrainConfig.wandb): project, entity, and mode ("online" / "offline"; None = WANDB_MODE)
+    wandb_project: str = "pointmap_jax"
+    wandb_entity: str | None = None
+    wandb_mode: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +120,7 @@ class TrainConfig:
     seed: int = 42
     resume: bool = False
     overwrite: bool = False
+    wandb: bool = False  # log to Weights & Biases too (training/tracking.py); metrics.jsonl is always written
     peak_tflops_per_device: float = 989.0
 
     @property

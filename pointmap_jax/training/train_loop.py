@@ -22,7 +22,7 @@ from pointmap_jax.models import flops
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
 from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
-from pointmap_jax.training import sharding
+from pointmap_jax.training import sharding, tracking
 from pointmap_jax.training.checkpoints import Checkpointer, build_assets, prepare_run_dir
 from pointmap_jax.training.config import TrainConfig
 from pointmap_jax.training.optimizer import make_optimizer
@@ -163,6 +163,18 @@ def train(config: TrainConfig, *, deadline: float | None = None) -> list[dict]:
     run_dir = config.run_dir
     is_main = jax.process_index() == 0
     resume = prepare_run_dir(run_dir, resume=config.resume, overwrite=config.overwrite) if is_main else config.resume
+    tracker = tracking.start(run_dir, enabled=config.wandb and is_main, name=config.exp_name or config.name,
+                             config=config, project=config.logging.wandb_project, entity=config.logging.wandb_entity,
+                             mode=config.logging.wandb_mode, resume=resume)  # fmt: skip
+    try:
+        return _train(config, run_dir, resume, tracker, deadline)
+    finally:
+        tracker.finish()
+
+
+def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tracking.Tracker,
+           deadline: float | None) -> list[dict]:  # fmt: skip
+    is_main = jax.process_index() == 0
     mesh = sharding.make_mesh(config.sharding)
     dataset, stats = make_dataset(config)
     loader = Loader(
@@ -229,6 +241,7 @@ def train(config: TrainConfig, *, deadline: float | None = None) -> list[dict]:
             local = next(batches)
             if step == start and is_main and config.logging.save_camera_views:
                 _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
+                tracker.image("camera_views", run_dir / "camera_views.png", step=step)
             state, info = train_step(state, sharding.put_batch(local, mesh), rng)
             loss = float(info["loss"])
             grad_norm = float(info["grad_norm"])
@@ -256,6 +269,7 @@ def train(config: TrainConfig, *, deadline: float | None = None) -> list[dict]:
                 if is_main:
                     with metrics_path.open("a") as f:
                         f.write(json.dumps(record) + "\n")
+                    tracker.log(record, step=done)
                     pbar.set_postfix(loss=f"{loss:.4f}", lr=f"{record['learning_rate']:.2e}")
                     if not pbar.interactive:  # a log file: one plain line per logged step
                         log.info("step %d/%d loss %.4f grad_norm %.3g lr %.2e %.3f s/step %.1f samples/s",

@@ -11,6 +11,7 @@ import pytest
 
 from pointmap_jax.eval import cli, rollout
 from pointmap_jax.sim import seeds
+from tests import wandb_offline
 
 # The tiny study (tests/tools/test_study.py) evaluates the same tasks, size, batch and chunk length: in one
 # worker the evaluation programs compile once.
@@ -27,7 +28,8 @@ def _run(tmp_path, *args):
 
 
 def test_expert_succeeds_and_zero_action_fails(tmp_path):
-    summary, results, table = _run(tmp_path / "expert", "--policy", "expert", "--videos", "1")
+    summary, results, table = _run(tmp_path / "expert", "--policy", "expert", "--videos", "1", "--wandb",
+                                   "--wandb-mode", "offline")  # fmt: skip
     assert summary["tasks"]["CloseDrawer"]["success_rate"] == 1.0
     assert summary["tasks"]["TurnOnMicrowave"]["success_rate"] == 1.0
     assert len(results["episodes"]) == 4 and all(ep["success"] for ep in results["episodes"])
@@ -36,8 +38,21 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
     assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
     _check_video(results["episodes"])
+    _check_wandb(tmp_path / "expert" / "out")
     summary, results, _ = _run(tmp_path / "zero", "--policy", "zero")
     assert summary["average"] == 0.0 and all(ep["steps"] == 50 for ep in results["episodes"])
+
+
+def _check_wandb(out):
+    """--wandb (offline): one eval run with the success table, a video per task and the average in its summary."""
+    (path,) = wandb_offline.run_files(out)
+    rows = wandb_offline.history(path)
+    (table,) = [row["success"] for row in rows if "success" in row]
+    assert table["_type"] == "table-file" and table["nrows"] == 2 and table["ncols"] == 4
+    videos = {key.removeprefix("videos/"): row[key] for row in rows for key in row if key.startswith("videos/")}
+    assert sorted(videos) == sorted(TASKS.split(",")) and all(v["_type"] == "video-file" for v in videos.values())
+    assert wandb_offline.summary(path)["average_success"] == 1.0
+    assert wandb_offline.config(path)["policy"] == "expert"
 
 
 def _check_video(episodes):
