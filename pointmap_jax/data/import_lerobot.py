@@ -5,15 +5,17 @@
 
 Cameras: each of the project's three (agentview_left, agentview_right, wrist) is mapped to a source camera name
 (default: the same name). For source camera X the importer reads the RGB video feature `observation.images.X`,
-and finds its depth (a video feature flagged `video.is_depth_map`, e.g. `observation.depth.X` or
+and finds its depth (a video feature flagged `is_depth_map` or `video.is_depth_map`, e.g. `observation.depth.X` or
 `observation.images.X_depth`), its intrinsics (a frame feature naming X and "intrinsic": (fx, fy, cx, cy) for the
 stored image size, [9] or [3, 3]) and its extrinsics (naming X and "cam_to_base" or "extrinsic": the row-major
 4 x 4 OpenCV camera -> robot base transform, [16] or [4, 4]); `--extrinsics base_to_cam` and `--camera-axes
 opengl` convert the other conventions. What cannot be found or converted stops the import naming the feature.
 
-Depth must be linear and lossless (FFV1 / PNG / raw gray16le): its unit comes from the feature's
-`video.depth_unit` or `--depth-unit` (mm, 0.1mm = PointmapVLA's metres x 10000, m); 0 stays invalid. Lossy depth
-(e.g. LeRobot's default 12-bit video) is refused unless `--allow-lossy-depth`, which warns. The robot state is
+Linear 16-bit depth (FFV1 / raw gray16le) imports exactly: its unit comes from the feature's `depth_unit` /
+`video.depth_unit` or `--depth-unit` (mm, 0.1mm = PointmapVLA's metres x 10000, m); 0 stays invalid. LeRobot's
+own 12-bit depth codes (gray12le, its default) are dequantised with the feature's `video.depth_min` /
+`depth_max` / `shift` / `use_log` (code 0 becomes invalid); being quantised, they, like depth in any lossy
+codec, are refused unless `--allow-lossy-depth`, which warns with the step size. The robot state is
 read from `observation.ee_pos` / `observation.ee_quat` (wxyz) / `observation.joint_pos` / `observation.gripper`
 (EE-frame pointmaps need the EE position), the 7-D action from `action`.
 """
@@ -63,28 +65,42 @@ def _camera_layout(info: dict, camera: str, args) -> dict:
         videos = sorted(k for k, f in features.items() if f.get("dtype") == "video")
         raise lr.LeRobotFormatError(f"camera {camera!r}: no RGB video feature {rgb!r}; the dataset's videos: {videos}. "
                                     "Pass --camera-map ours=theirs.")  # fmt: skip
-    depth_keys = _naming([k for k, f in features.items() if f.get("dtype") == "video"
-                          and f.get("info", {}).get("video.is_depth_map")], camera)  # fmt: skip
+    depth_keys = _naming([k for k, f in features.items() if f.get("dtype") == "video" and lr.is_depth_feature(f)],
+                         camera)  # fmt: skip
     if len(depth_keys) != 1:
         raise lr.LeRobotFormatError(f"camera {camera!r}: {'no' if not depth_keys else 'several'} depth video "
-                                    f"feature (video.is_depth_map) naming it: {depth_keys}")  # fmt: skip
+                                    f"feature (is_depth_map) naming it: {depth_keys}")  # fmt: skip
     depth_info = features[depth_keys[0]].get("info", {})
-    unit = args.depth_unit or depth_info.get("video.depth_unit")
-    if unit not in lr.DEPTH_UNITS_M:
-        raise lr.LeRobotFormatError(f"{depth_keys[0]}: depth unit {unit!r} is unknown; pass --depth-unit one of "
-                                    f"{sorted(lr.DEPTH_UNITS_M)} (PointmapVLA: 0.1mm)")  # fmt: skip
     codec, pix_fmt = depth_info.get("video.codec"), depth_info.get("video.pix_fmt")
-    lossless = codec in LOSSLESS_CODECS and pix_fmt in ("gray16le", "gray16be", "gray16")
-    if not lossless:
+    if pix_fmt in lr.DEPTH_12BIT_PIX_FMTS:  # LeRobot's own 12-bit depth codes: lossy by quantisation
+        quantization = lr.depth_quantization(depth_info)
         if not args.allow_lossy_depth:
             raise lr.LeRobotFormatError(
-                f"{depth_keys[0]}: depth is stored as {codec} {pix_fmt}, which is not lossless: pointmaps built from "
-                "it carry the codec's errors. Pass --allow-lossy-depth to import it anyway."
-            )
-        log.warning("%s: importing lossy depth (%s %s) as linear %s", depth_keys[0], codec, pix_fmt, unit)
+                f"{depth_keys[0]}: depth is LeRobot's 12-bit quantised depth ({pix_fmt}; steps of "
+                f"{1e3 * lr.depth_step_m(1.0, quantization):.1f} mm at 1 m, invalid pixels read as "
+                f"{quantization['depth_min']} m), not lossless. Pass --allow-lossy-depth to import it anyway."
+            )  # fmt: skip
+        log.warning("%s: importing 12-bit quantised depth (%s, %s): %.1f mm steps at 1 m, %.1f mm at 3 m",
+                    depth_keys[0], pix_fmt, quantization, 1e3 * lr.depth_step_m(1.0, quantization),
+                    1e3 * lr.depth_step_m(3.0, quantization))  # fmt: skip
+        depth = {"quantization": quantization, "pix_fmt": "gray12le"}
+    else:
+        unit = args.depth_unit or depth_info.get("video.depth_unit") or depth_info.get("depth_unit")
+        if unit not in lr.DEPTH_UNITS_M:
+            raise lr.LeRobotFormatError(f"{depth_keys[0]}: depth unit {unit!r} is unknown; pass --depth-unit one of "
+                                        f"{sorted(lr.DEPTH_UNITS_M)} (PointmapVLA: 0.1mm)")  # fmt: skip
+        lossless = codec in LOSSLESS_CODECS and pix_fmt in ("gray16le", "gray16be", "gray16")
+        if not lossless:
+            if not args.allow_lossy_depth:
+                raise lr.LeRobotFormatError(
+                    f"{depth_keys[0]}: depth is stored as {codec} {pix_fmt}, which is not lossless: pointmaps built "
+                    "from it carry the codec's errors. Pass --allow-lossy-depth to import it anyway."
+                )
+            log.warning("%s: importing lossy depth (%s %s) as linear %s", depth_keys[0], codec, pix_fmt, unit)
+        depth = {"scale_m": lr.DEPTH_UNITS_M[unit], "pix_fmt": "gray16le"}
     where = f"camera {camera!r}"
     return {
-        "rgb": rgb, "depth": depth_keys[0], "scale_m": lr.DEPTH_UNITS_M[unit],
+        "rgb": rgb, "depth": depth_keys[0], "depth_decoding": depth,
         "intrinsics": _find(features, camera, ("intrinsic",), where, video=False),
         "extrinsics": _find(features, camera, ("cam_to_base", "extrinsic"), where, video=False),
     }  # fmt: skip
@@ -150,7 +166,10 @@ def import_dataset(src: str | pathlib.Path, out: str | pathlib.Path, *, camera_m
         except KeyError as err:
             raise lr.LeRobotFormatError(f"episode {episode_index}: frame {err} is missing from data/ (truncated?)") \
                 from None  # fmt: skip
-        column = lambda key, rows=rows: np.asarray([frames[key][r] for r in rows], np.float32)
+
+        def column(key, rows=rows):  # [T, *feature shape]: LeRobot stores shape-[1] features as scalars
+            return np.asarray([frames[key][r] for r in rows], np.float32).reshape(len(rows), *features[key]["shape"])
+
         observation = {name: column(f"observation.{name}") for name in LOW_DIM}
         for cam, spec in layout.items():
             where = f"episode {episode_index} camera {cam}"
@@ -160,8 +179,13 @@ def import_dataset(src: str | pathlib.Path, out: str | pathlib.Path, *, camera_m
                 path = _video_path(root, info, key, episodes[f"videos/{key}/chunk_index"][e],
                                    episodes[f"videos/{key}/file_index"][e])  # fmt: skip
                 first = round(episodes[f"videos/{key}/from_timestamp"][e] * fps)
-                images[kind] = decode(path, depth=kind == "depth", size=(h, w), first=first, count=len(rows))
-            metres = images["depth"].astype(np.float64) * spec["scale_m"]
+                images[kind] = decode(path, depth=kind == "depth", size=(h, w), first=first, count=len(rows),
+                                      depth_pix_fmt=spec["depth_decoding"]["pix_fmt"])  # fmt: skip
+            decoding = spec["depth_decoding"]
+            if "quantization" in decoding:
+                metres = lr.dequantize_depth(images["depth"], decoding["quantization"])
+            else:
+                metres = images["depth"].astype(np.float64) * decoding["scale_m"]
             schema.check_depth_m(metres, where=where)
             observation[cam] = {
                 "rgb": images["rgb"], "depth": schema.depth_to_mm(metres),

@@ -12,9 +12,16 @@
     ROOT/videos/<key>/chunk-*/file-*.<ext>    many episodes per file; an episode's frames start at its
                                               from_timestamp
 
-Depth is a video feature whose `info` has `video.is_depth_map: true`. The project writes (and reads) it
-lossless as FFV1 `gray16le` with `video.depth_unit` ("mm"; the PointmapVLA RoboCasa set stores 1e-4 m, metres x
-10000); 0 is invalid in both. Calibration is per frame: `observation.intrinsics.<camera>` [4] (fx, fy, cx, cy
+Depth is a video feature whose `info` has `is_depth_map: true` (LeRobot >= 0.7; `video.is_depth_map` in
+earlier writers). Two encodings: linear 16-bit units (FFV1 `gray16le`, with `depth_unit` / `video.depth_unit`:
+the project writes millimetres, the PointmapVLA RoboCasa set 1e-4 m = metres x 10000; 0 is invalid in both),
+and LeRobot's own 12-bit codes (`gray12le`, by default HEVC Main 12 lossless): q = round(4095 x n) with
+n = (log(d + shift) - log(d_min + shift)) / (log(d_max + shift) - log(d_min + shift)) (or linear in d when
+`video.use_log` is false), parameters in `video.depth_min` / `video.depth_max` / `video.shift` (metres,
+defaults 0.01 / 10 / 3.5). LeRobot's reader decodes every depth video as 12-bit codes; code 0 (where
+invalid depth lands) reads back as d_min.
+
+Calibration is per frame: `observation.intrinsics.<camera>` [4] (fx, fy, cx, cy
 for the stored image size) and `observation.cam_to_base.<camera>` [16] (the row-major 4 x 4 OpenCV camera ->
 robot base transform).
 """
@@ -32,8 +39,58 @@ DEPTH_UNITS_M = {"m": 1.0, "mm": 1e-3, "0.1mm": 1e-4, "1e-4m": 1e-4, "um": 1e-6}
 FRAME_COLUMNS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
+DEPTH_QMAX = 4095  # 12-bit codes
+LEROBOT_DEPTH_DEFAULTS = {"depth_min": 0.01, "depth_max": 10.0, "shift": 3.5, "use_log": True}  # LeRobot 0.7
+DEPTH_12BIT_PIX_FMTS = ("gray12le", "gray12be", "yuv420p12le", "yuv444p12le")
+
+
 class LeRobotFormatError(ValueError):
     """A LeRobot dataset that cannot be converted; the message names the file or feature and the fix."""
+
+
+def is_depth_feature(feature: dict) -> bool:
+    """A feature flagged as a depth map, in LeRobot's canonical place or a legacy one."""
+    info = feature.get("info") or {}
+    legacy = feature.get("video_info") or {}
+    return bool(info.get("is_depth_map") or info.get("video.is_depth_map") or legacy.get("video.is_depth_map"))
+
+
+def depth_quantization(info: dict) -> dict:
+    """The 12-bit quantiser's parameters of a depth video's info (LeRobot's defaults where unset)."""
+    return {k: info.get(f"video.{k}", v) if info.get(f"video.{k}") is not None else v
+            for k, v in LEROBOT_DEPTH_DEFAULTS.items()}  # fmt: skip
+
+
+def _code_scale(q: dict) -> tuple[float, float]:
+    if q["use_log"]:
+        lo, hi = np.log(q["depth_min"] + q["shift"]), np.log(q["depth_max"] + q["shift"])
+    else:
+        lo, hi = q["depth_min"], q["depth_max"]
+    return lo, (hi - lo) / DEPTH_QMAX
+
+
+def quantize_depth(depth_m: np.ndarray, q: dict) -> np.ndarray:
+    """Metres (0 = invalid) -> 12-bit codes uint16 in LeRobot's scheme (invalid and nearer than d_min -> 0)."""
+    d = np.asarray(depth_m, np.float64)
+    lo, step = _code_scale(q)
+    x = np.log(np.maximum(d, 0.0) + q["shift"]) if q["use_log"] else d
+    return np.clip(np.rint((x - lo) / step), 0, DEPTH_QMAX).astype(np.uint16)
+
+
+def dequantize_depth(codes: np.ndarray, q: dict) -> np.ndarray:
+    """12-bit codes -> metres float64; code 0 (invalid depth and anything nearer than d_min) -> 0 = invalid."""
+    c = np.asarray(codes, np.float64)
+    lo, step = _code_scale(q)
+    d = np.exp(c * step + lo) - q["shift"] if q["use_log"] else c * step + lo
+    return np.where(c > 0, np.clip(d, q["depth_min"], q["depth_max"]), 0.0)
+
+
+def depth_step_m(depth_m, q: dict):
+    """One code's width in metres at `depth_m` (float or array; the quantisation error bound is half of it)."""
+    _, step = _code_scale(q)
+    d = np.asarray(depth_m, np.float64)
+    width = (d + q["shift"]) * step if q["use_log"] else np.full_like(d, step)
+    return float(width) if width.ndim == 0 else width
 
 
 def rgb_key(camera: str) -> str:

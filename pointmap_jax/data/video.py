@@ -20,27 +20,37 @@ def _ffmpeg() -> str:
     return imageio_ffmpeg.get_ffmpeg_exe()
 
 
-def _encoder_args(depth: bool, codec: str) -> list[str]:
+DEPTH_PIX_FMTS = ("gray16le", "gray12le")  # 16-bit depth units, or 12-bit codes (LeRobot's quantised depth)
+
+
+def _encoder_args(depth: bool, codec: str, depth_pix_fmt: str = "gray16le") -> list[str]:
+    if depth and depth_pix_fmt not in DEPTH_PIX_FMTS:
+        raise ValueError(f"depth_pix_fmt must be one of {DEPTH_PIX_FMTS}, got {depth_pix_fmt!r}")
     if codec == "ffv1":
-        return ["-c:v", "ffv1", "-level", "3", "-pix_fmt", "gray16le" if depth else "bgr0"]
+        return ["-c:v", "ffv1", "-level", "3", "-pix_fmt", depth_pix_fmt if depth else "bgr0"]
     if codec == "h264" and not depth:
         return ["-c:v", "libx264", "-crf", "0", "-preset", "veryfast", "-pix_fmt", "yuv444p"]
+    if codec == "hevc" and depth and depth_pix_fmt == "gray12le":  # LeRobot's depth encoding: HEVC Main 12 lossless
+        # without B-frames: with them, 12-bit 4:0:0 frames came back with a few codes changed (x265 4.1, ffmpeg 7)
+        return ["-c:v", "libx265", "-pix_fmt", "gray12le", "-x265-params", "lossless=1:bframes=0:log-level=error"]
     raise ValueError(
-        f"codec must be 'ffv1' (depth or RGB) or 'h264' (RGB), got {codec!r} for {'depth' if depth else 'RGB'}"
+        f"codec must be 'ffv1' (depth or RGB), 'h264' (RGB) or 'hevc' (12-bit depth), got {codec!r} for "
+        f"{'depth' if depth else 'RGB'}"
     )
 
 
 class VideoWriter:
     """Streams frames into one video file (many episodes one after another): `write(frames)` any number of
-    times, then `close()`. depth: uint16 [T, H, W] frames (gray16le), else uint8 [T, H, W, 3] RGB."""
+    times, then `close()`. depth: uint16 [T, H, W] frames (stored as `depth_pix_fmt`: gray16le, or gray12le for
+    12-bit codes 0..4095), else uint8 [T, H, W, 3] RGB."""
 
     def __init__(self, path: str | pathlib.Path, size: tuple[int, int], fps: float, *, depth: bool,
-                 codec: str = "ffv1") -> None:  # fmt: skip
+                 codec: str = "ffv1", depth_pix_fmt: str = "gray16le") -> None:  # fmt: skip
         self.path, self.size, self.depth, self.frames = pathlib.Path(path), tuple(size), depth, 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         h, w = size
-        cmd = [_ffmpeg(), "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "gray16le" if depth else "rgb24",
-               "-s", f"{w}x{h}", "-r", f"{fps}", "-i", "-", *_encoder_args(depth, codec), "-r", f"{fps}",
+        cmd = [_ffmpeg(), "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", depth_pix_fmt if depth else "rgb24",
+               "-s", f"{w}x{h}", "-r", f"{fps}", "-i", "-", *_encoder_args(depth, codec, depth_pix_fmt), "-r", f"{fps}",
                str(self.path)]  # fmt: skip
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
 
@@ -73,14 +83,17 @@ def encode(path: str | pathlib.Path, frames: np.ndarray, fps: float, *, codec: s
 
 
 def decode(path: str | pathlib.Path, *, depth: bool, size: tuple[int, int], first: int = 0,
-           count: int | None = None) -> np.ndarray:  # fmt: skip
+           count: int | None = None, depth_pix_fmt: str = "gray16le") -> np.ndarray:  # fmt: skip
     """Frames first .. first + count - 1 of a video (all from `first` when count is None): uint16 [N, H, W] for
-    depth, uint8 [N, H, W, 3] for RGB; size = (H, W) as the dataset declares it."""
+    depth, uint8 [N, H, W, 3] for RGB; size = (H, W) as the dataset declares it. depth_pix_fmt: "gray12le" reads
+    a 12-bit stream's codes (0..4095) unscaled; "gray16le" a 16-bit one's values."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"video {path} is missing")
     h, w = size
-    pix, channels, dtype = ("gray16le", 1, np.uint16) if depth else ("rgb24", 3, np.uint8)
+    if depth and depth_pix_fmt not in DEPTH_PIX_FMTS:
+        raise ValueError(f"depth_pix_fmt must be one of {DEPTH_PIX_FMTS}, got {depth_pix_fmt!r}")
+    pix, channels, dtype = (depth_pix_fmt, 1, np.uint16) if depth else ("rgb24", 3, np.uint8)
     select = f"select=gte(n\\,{first})" + (f"*lt(n\\,{first + count})" if count is not None else "")
     cmd = [_ffmpeg(), "-loglevel", "error", "-i", str(path), "-vf", select, "-fps_mode", "passthrough",
            "-f", "rawvideo", "-pix_fmt", pix, "-"]  # fmt: skip
