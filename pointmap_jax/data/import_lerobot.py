@@ -50,9 +50,9 @@ def _find(features: dict, camera: str, words: tuple[str, ...], where: str, *, vi
     keys = [k for k, f in features.items() if any(w in k for w in words) and (f.get("dtype") == "video") == video]
     hits = _naming(keys, camera)
     if len(hits) != 1:
-        found = "none" if not hits else f"several ({hits})"
+        found = "no feature" if not hits else f"several features ({hits})"
         raise lr.LeRobotFormatError(
-            f"{where}: camera {camera!r} has {found} feature naming it and {' or '.join(words)}; the dataset's "
+            f"{where}: {found} naming camera {camera!r} and {' or '.join(map(repr, words))}; the dataset's "
             f"features: {sorted(features)}. Map the camera with --camera-map or add its calibration."
         )
     return hits[0]

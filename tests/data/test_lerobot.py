@@ -154,7 +154,7 @@ def test_malformed_sets_are_refused_by_name(tmp_path):
     broken = json.loads(json.dumps(info))
     del broken["features"]["observation.right.intrinsics"]
     info_path.write_text(json.dumps(broken))
-    with pytest.raises(LeRobotFormatError, match="camera 'right' has none feature naming it and intrinsic"):
+    with pytest.raises(LeRobotFormatError, match="no feature naming camera 'right' and 'intrinsic'"):
         import_dataset(src, next(out), camera_map=CAMERA_MAP)
     broken = json.loads(json.dumps(info))
     del broken["features"]["observation.images.left_depth"]["info"]["video.depth_unit"]
