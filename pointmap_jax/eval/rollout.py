@@ -183,6 +183,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     kind = policy if isinstance(policy, str) else "model"
     batched = kind == "model" and hasattr(policy, "infer_batch")
     advance = _stepper(env, config.execute_steps)
+    device = jax.devices()[0]
     kind_index = jnp.int32(_KINDS.index(kind))
     observe = _batched_observe(env)
     n = state.task.shape[0]
@@ -215,9 +216,11 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
                     out = np.asarray(policy.infer(request)["actions"])[: config.execute_steps, :7]
                     actions[i, : len(out)] = out
             chunk = jnp.asarray(actions)
-        state, ex, succeeded, steps, qpos = advance(
-            state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index
-        )
+        # Every argument committed to one device: the first chunk's fresh arrays are otherwise uncommitted and
+        # the later chunks' (advance's outputs) committed, and jit compiles the whole rollout program twice.
+        args = jax.device_put((state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index),
+                              device)  # fmt: skip
+        state, ex, succeeded, steps, qpos = advance(*args)
         if recorded:
             trajectories.append(np.asarray(qpos[:, np.asarray(recorded)]))
         bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))

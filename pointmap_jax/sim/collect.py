@@ -167,7 +167,8 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
             horizon = max(TASKS[t].horizon for t in queue)
             records, initial = [], state
             for _ in range(-(-horizon // CHUNK_STEPS)):
-                (state, ex, succeeded), rec = run_chunk(state, ex, succeeded)
+                # committed inputs on every call: fresh (uncommitted) ones on the first would compile it twice
+                (state, ex, succeeded), rec = run_chunk(*jax.device_put((state, ex, succeeded), jax.devices()[0]))
                 records.append(jax.device_get(rec))
                 if bool(jnp.all(succeeded)):
                     break
