@@ -31,7 +31,7 @@ def _encoder_args(depth: bool, codec: str, depth_pix_fmt: str = "gray16le") -> l
     if codec == "h264" and not depth:
         return ["-c:v", "libx264", "-crf", "0", "-preset", "veryfast", "-pix_fmt", "yuv444p"]
     if codec == "hevc" and depth and depth_pix_fmt == "gray12le":  # LeRobot's depth encoding: HEVC Main 12 lossless
-        # without B-frames: with them, 12-bit 4:0:0 frames came back with a few codes changed (x265 4.1, ffmpeg 7)
+        # without B-frames: with them, 12-bit 4:0:0 frames came back with a few codes changed (x265 4.3, ffmpeg 9.0)
         return ["-c:v", "libx265", "-pix_fmt", "gray12le", "-x265-params", "lossless=1:bframes=0:log-level=error"]
     raise ValueError(
         f"codec must be 'ffv1' (depth or RGB), 'h264' (RGB) or 'hevc' (12-bit depth), got {codec!r} for "
