@@ -1,9 +1,11 @@
 """The project's demonstrations -> a LeRobot v3.0 dataset, so LeRobot users can train on them.
 
-    python -m pointmap_jax.data.export_lerobot --src data/kitchen_h50 --out data/kitchen_h50_lerobot [--rgb-codec h264]
+    python -m pointmap_jax.data.export_lerobot --src data/kitchen_h50 --out data/kitchen_h50_lerobot \
+        [--rgb-codec h264] [--depth-format lossless|lerobot]
 
 Per camera: RGB as `observation.images.<camera>` (H.264 at crf 0 in 4:4:4 by default, or lossless FFV1 with
-`--rgb-codec ffv1`), depth as `observation.depth.<camera>` (FFV1 gray16le, millimetres, 0 = invalid: bit-exact),
+`--rgb-codec ffv1`), depth as `observation.depth.<camera>` (FFV1 gray16le, millimetres, 0 = invalid: bit-exact;
+or, with `--depth-format lerobot`, LeRobot's own 12-bit log codes in lossless HEVC, which LeRobot's reader reads),
 and the per-frame calibration as `observation.intrinsics.<camera>` (fx, fy, cx, cy) and
 `observation.cam_to_base.<camera>` (row-major 4 x 4). Also `observation.state` (the policy state),
 `observation.ee_pos`, `observation.ee_quat` (wxyz), `observation.joint_pos`, `observation.gripper`, `action`,

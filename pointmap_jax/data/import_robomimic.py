@@ -124,18 +124,21 @@ def read_demo(demo, name: str, args) -> tuple[dict, dict]:
     cams = {ours: _id(model, mujoco.mjtObj.mjOBJ_CAMERA, theirs, where, "--camera-map")
             for ours, theirs in args.camera_map.items()}  # fmt: skip
 
-    cam_to_base = {cam: np.zeros((steps, 4, 4), np.float32) for cam in cams}
+    # world poses per step from MuJoCo's forward kinematics, then one base-frame conversion for all steps
+    ids = list(cams.values())
+    cam_pos, cam_rot = np.zeros((steps, len(ids), 3)), np.zeros((steps, len(ids), 3, 3))
+    base_pos, base_rot = np.zeros((steps, 3)), np.zeros((steps, 3, 3))
     ee_pos, ee_rot = np.zeros((steps, 3)), np.zeros((steps, 3, 3))
     for t in range(steps):
         data.qpos[:] = states[t, 1 : 1 + model.nq]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_camlight(model, data)
-        base_rot = data.xmat[base].reshape(3, 3)
-        for cam, c in cams.items():
-            cam_to_base[cam][t] = geo.mujoco_cam_to_base(data.cam_xpos[c], data.cam_xmat[c], data.xpos[base],
-                                                         base_rot)  # fmt: skip
-        ee_pos[t] = base_rot.T @ (data.site_xpos[ee_site] - data.xpos[base])
-        ee_rot[t] = base_rot.T @ data.site_xmat[ee_site].reshape(3, 3)
+        cam_pos[t], cam_rot[t] = data.cam_xpos[ids], data.cam_xmat[ids].reshape(-1, 3, 3)
+        base_pos[t], base_rot[t] = data.xpos[base], data.xmat[base].reshape(3, 3)
+        ee_pos[t] = base_rot[t].T @ (data.site_xpos[ee_site] - data.xpos[base])
+        ee_rot[t] = base_rot[t].T @ data.site_xmat[ee_site].reshape(3, 3)
+    poses = np.asarray(geo.mujoco_cam_to_base(cam_pos, cam_rot, base_pos[:, None], base_rot[:, None]), np.float32)
+    cam_to_base = {cam: poses[:, j] for j, cam in enumerate(cams)}
 
     flip = (lambda x: x[:, ::-1]) if args.image_convention == "opengl" else (lambda x: x)
     observation = {

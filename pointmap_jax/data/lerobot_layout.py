@@ -57,8 +57,8 @@ def is_depth_feature(feature: dict) -> bool:
 
 def depth_quantization(info: dict) -> dict:
     """The 12-bit quantiser's parameters of a depth video's info (LeRobot's defaults where unset)."""
-    return {k: info.get(f"video.{k}", v) if info.get(f"video.{k}") is not None else v
-            for k, v in LEROBOT_DEPTH_DEFAULTS.items()}  # fmt: skip
+    values = {k: info.get(f"video.{k}") for k in LEROBOT_DEPTH_DEFAULTS}
+    return {k: v if values[k] is None else values[k] for k, v in LEROBOT_DEPTH_DEFAULTS.items()}
 
 
 def _code_scale(q: dict) -> tuple[float, float]:

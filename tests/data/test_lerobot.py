@@ -3,7 +3,6 @@ independent writer (pyarrow + the ffmpeg binary, PointmapVLA's conventions: dept
 cx, cy) intrinsics, other key names) imports with the right values; malformed sets are refused by name; and
 train.py trains on an import."""
 
-import dataclasses
 import json
 import pathlib
 import subprocess
@@ -14,13 +13,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-import configs
 from pointmap_jax.data import schema
 from pointmap_jax.data.dataset import DemoDataset
 from pointmap_jax.data.export_lerobot import export
 from pointmap_jax.data.import_lerobot import import_dataset
 from pointmap_jax.data.lerobot_layout import LeRobotFormatError
-from pointmap_jax.training.train_loop import train
+from tests.data.imported import train_two_steps
 
 XDIST_GROUP = "data_import"  # with test_robomimic: the two train.py runs share one compiled training step
 DEBUG_DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "kitchen_debug"
@@ -179,13 +177,4 @@ def test_malformed_sets_are_refused_by_name(tmp_path):
 
 
 def test_train_py_trains_on_an_imported_set(exported, tmp_path):
-    imported = import_dataset(exported, tmp_path / "imported").parents[1]
-    config = configs.get_config("debug")
-    config = dataclasses.replace(
-        config, exp_name="lerobot", num_train_steps=2,
-        data=dataclasses.replace(config.data, path=str(imported), collect=None),
-        checkpoint=dataclasses.replace(config.checkpoint, base_dir=str(tmp_path / "ckpt")),
-        logging=dataclasses.replace(config.logging, save_camera_views=False),
-    )  # fmt: skip
-    records = train(config)
-    assert [r["step"] for r in records] == [1, 2] and all(np.isfinite(r["loss"]) for r in records)
+    train_two_steps(import_dataset(exported, tmp_path / "imported").parents[1], tmp_path, "lerobot")

@@ -4,7 +4,6 @@ z-buffer values, rows bottom-first) imports with metric depth and calibration th
 model says it is, from the agent-view cameras and the moving wrist camera; malformed files are refused by name;
 train.py trains on an import."""
 
-import dataclasses
 import json
 import pathlib
 
@@ -13,14 +12,13 @@ import mujoco
 import numpy as np
 import pytest
 
-import configs
 from pointmap_jax.data import schema
 from pointmap_jax.data.dataset import DemoDataset
 from pointmap_jax.data.import_robomimic import HDF5FormatError, import_file
 from pointmap_jax.geometry import pointmap
 from pointmap_jax.sim.kitchen import build_kitchen
 from pointmap_jax.sim.panda import HOME_QPOS
-from pointmap_jax.training.train_loop import train
+from tests.data.imported import train_two_steps
 
 XDIST_GROUP = "data_import"  # with test_lerobot: the two train.py runs share one compiled training step
 OURS = {"base_body": "panda_link0", "ee_site": "panda_ee", "image_convention": "opengl",
@@ -183,12 +181,4 @@ def test_malformed_files_are_refused_by_name(recorded, tmp_path):
 def test_train_py_trains_on_an_imported_file(tmp_path):
     write_robomimic(tmp_path / "demo.hdf5", steps=6, size=(64, 64), demos=2)
     imported = import_file(tmp_path / "demo.hdf5", tmp_path / "imported", **OURS).parents[1]
-    config = configs.get_config("debug")
-    config = dataclasses.replace(
-        config, exp_name="robomimic", num_train_steps=2,
-        data=dataclasses.replace(config.data, path=str(imported), collect=None),
-        checkpoint=dataclasses.replace(config.checkpoint, base_dir=str(tmp_path / "ckpt")),
-        logging=dataclasses.replace(config.logging, save_camera_views=False),
-    )  # fmt: skip
-    records = train(config)
-    assert [r["step"] for r in records] == [1, 2] and all(np.isfinite(r["loss"]) for r in records)
+    train_two_steps(imported, tmp_path, "robomimic")
