@@ -23,7 +23,7 @@ from pointmap_jax.geometry.pointmap import (
     sample_point_cloud,
     valid_depth,
 )
-from pointmap_jax.geometry.resize import resize_depth_with_pad, resize_with_pad
+from pointmap_jax.geometry.resize import Pad, resize_depth_with_pad, resize_with_pad
 from pointmap_jax.geometry.transforms import (
     axis_angle_to_mat,
     compose,
@@ -43,6 +43,7 @@ __all__ = [
     "MUJOCO_TO_OPENCV",
     "POINTMAP_CLIP",
     "POINTMAP_SCALE_M",
+    "Pad",
     "axis_angle_to_mat",
     "compose",
     "euler_xyz_to_mat",

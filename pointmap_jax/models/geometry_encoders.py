@@ -109,13 +109,14 @@ def geometry_input(
     cam_to_base: jax.Array,
     ee_pos: jax.Array | None,
     hw: tuple[int, int],
+    pad: geo.Pad = "centre",
 ) -> tuple[jax.Array, jax.Array]:
     """One camera slot's dense geometry input at model resolution -> (channels [B, h, w, C], valid [B, h, w]).
 
     Depth is resized with nearest-neighbour + pad (`resize_depth_with_pad`) and K adjusted, exactly like the
-    RGB image's resize_with_pad, before anything is unprojected.
+    RGB image's resize_with_pad (the same `pad` placement as the model's RGB), before anything is unprojected.
     """
-    depth, k = geo.resize_depth_with_pad(depth.astype(jnp.float32), intrinsics.astype(jnp.float32), hw)
+    depth, k = geo.resize_depth_with_pad(depth.astype(jnp.float32), intrinsics.astype(jnp.float32), hw, pad)
     cam_to_base = cam_to_base.astype(jnp.float32)
     frame = cfg.frame if cfg.kind in ("pointmap", "pointcloud") else "base"
     points, valid = geo.pointmap(depth, k, cam_to_base, ee_pos if frame == "ee" else None, frame=frame)
@@ -185,3 +186,92 @@ def make_geometry_encoder(
     if cfg.kind == "pointcloud":
         return PointCloudEncoder(cfg, out_width, rngs=rngs)
     return SiglipGeometryTower(cfg.kind, siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
+
+
+class GeometryFusion:
+    """The geometry side of a policy (mixed into `Pi0` and `SmolVLA`): builds the configured encoder's inputs
+    from raw depth and calibration, runs it, and fuses its tokens with the RGB tower's.
+
+    The policy provides `config` (with `geometry`, `image_keys`, `image_resolution`), `rgb_tower` (its SigLIP
+    tower), `image_pad` (where its RGB resize puts the padding) and `embed_images(obs)` (per-slot RGB tokens).
+    """
+
+    image_pad: geo.Pad
+
+    @property
+    def geometry_encoder(self) -> nnx.Module | None:
+        name = self.config.geometry.tower_name
+        return None if name is None else getattr(self, name)
+
+    def init_geometry_from_rgb(self) -> list[str]:
+        """Copies the RGB tower's parameters (head / connector included) into the geometry tower (same relative
+        paths); extra geometry parameters (a 1x1 input conv) keep their init. Call it again after loading RGB
+        weights from a checkpoint. Returns the copied relative paths."""
+        encoder = self.geometry_encoder
+        if encoder is None or self.config.geometry.kind == "pointcloud":
+            return []
+        targets = dict(P.iter_params(encoder))
+        copied = []
+        for path, param in P.iter_params(self.rgb_tower):
+            value = P.param_value(param)
+            if not isinstance(value, jax.ShapeDtypeStruct):
+                value = jnp.array(value, copy=True)  # distinct buffers: the train step donates both
+            P.set_param_value(targets[path], value)
+            copied.append(path)
+        return copied
+
+    def geometry_inputs(self, obs) -> dict[str, tuple[jax.Array, jax.Array]]:
+        """Per image slot, the encoder input at model resolution (`config.image_resolution`, 224 x 224 for openpi
+        models): (channels [B, H, W, C], valid [B, H, W]).
+
+        Computed from the observation's raw depth, intrinsics, cam_to_base (and ee_pos) -- never precomputed.
+        """
+        cfg = self.config.geometry
+        for field in ("depth", "intrinsics", "cam_to_base"):
+            given = getattr(obs, field) or {}
+            missing = [k for k in self.config.image_keys if k not in given]
+            if missing:
+                raise ValueError(
+                    f"Geometry kind {cfg.kind!r} needs Observation.{field} for every image slot; missing: {missing}. "
+                    "A camera without depth is given with zero depth and mask False."
+                )
+        if cfg.kind != "depth" and cfg.uses_ee and obs.ee_pos is None:
+            raise ValueError(f"Geometry kind {cfg.kind!r} with frame='ee' needs Observation.ee_pos [B, 3].")
+        return {
+            k: geometry_input(
+                cfg,
+                obs.depth[k],
+                obs.intrinsics[k],
+                obs.cam_to_base[k],
+                obs.ee_pos,
+                self.config.image_resolution,
+                self.image_pad,
+            )
+            for k in self.config.image_keys
+        }
+
+    def _geometry_tokens(self, obs, key: jax.Array) -> list[jax.Array]:
+        """Per slot, the geometry tokens [B, T_g, width] (one batched encoder call over all slots)."""
+        cfg, keys = self.config.geometry, self.config.image_keys
+        inputs = self.geometry_inputs(obs)
+        channels = jnp.concatenate([inputs[k][0] for k in keys], axis=0)
+        if cfg.kind == "pointcloud":
+            valid = jnp.concatenate([inputs[k][1] for k in keys], axis=0)
+            points, mask = geo.sample_point_cloud(channels, valid, cfg.num_points, key)
+            tokens = self.geometry_encoder(points, mask)
+        else:
+            tokens = self.geometry_encoder(channels)
+        return list(jnp.split(tokens, len(keys), axis=0))
+
+    def embed_cameras(self, obs, geometry_key: jax.Array | None = None) -> list[list[jax.Array]]:
+        """Per image slot, its token blocks in prefix order: [rgb (+ geometry if fused by add)] or, with
+        fusion='concat', [rgb, geometry]. geometry_key drives point-cloud sampling (default: fixed)."""
+        rgb = self.embed_images(obs)
+        cfg = self.config.geometry
+        if not cfg.enabled:
+            return [[t] for t in rgb]
+        key = jax.random.key(0) if geometry_key is None else geometry_key
+        geom = self._geometry_tokens(obs, key)
+        if cfg.fusion == "add":
+            return [[r + g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]
+        return [[r, g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]

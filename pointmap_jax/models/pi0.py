@@ -13,10 +13,10 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pointmap_jax.geometry import resize_with_pad, sample_point_cloud
+from pointmap_jax.geometry import Pad, resize_with_pad
 from pointmap_jax.models import params as P
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
-from pointmap_jax.models.geometry_encoders import GeometryConfig, geometry_input, make_geometry_encoder
+from pointmap_jax.models.geometry_encoders import GeometryConfig, GeometryFusion, make_geometry_encoder
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig, decode_variant
 
@@ -117,10 +117,14 @@ def posemb_sincos(pos: jax.Array, dim: int, min_period: float, max_period: float
 
 
 def preprocess_observation(
-    obs: Observation, image_keys: tuple[str, ...], resolution: tuple[int, int] = (224, 224)
+    obs: Observation,
+    image_keys: tuple[str, ...],
+    resolution: tuple[int, int] = (224, 224),
+    pad: Pad = "centre",
+    antialias: bool = True,
 ) -> Observation:
-    """Checks the image slots, resizes images to `resolution` (openpi's resize_with_pad; 224 x 224 for openpi
-    models) and fills masks.
+    """Checks the image slots, resizes images to `resolution` (openpi's resize_with_pad, 224 x 224 for openpi
+    models; `pad="top_left", antialias=False` for LeRobot's SmolVLA) and fills masks.
 
     Unknown image keys are an error (openpi silently drops them); a missing slot must be given with mask False.
     """
@@ -135,15 +139,17 @@ def preprocess_observation(
     for key in image_keys:
         img = obs.images[key]
         if img.shape[-3:-1] != resolution:
-            img = resize_with_pad(img, *resolution)
+            img = resize_with_pad(img, *resolution, pad, antialias)
         images[key] = img
         masks[key] = obs.image_masks.get(key, jnp.ones(img.shape[0], bool))
     return dataclasses.replace(obs, images=images, image_masks=masks)
 
 
-class Pi0(nnx.Module):
+class Pi0(GeometryFusion, nnx.Module):
     """pi0 / pi0.5 with openpi's parameter tree: `PaliGemma/{img,llm}`, `action_in_proj`, `action_out_proj`,
     and `time_mlp_{in,out}` (pi0.5) or `state_proj`, `action_time_mlp_{in,out}` (pi0)."""
+
+    image_pad = "centre"  # openpi's resize_with_pad
 
     def __init__(self, config: Pi0Config, *, rngs: nnx.Rngs) -> None:
         self.config = config
@@ -183,65 +189,9 @@ class Pi0(nnx.Module):
             if geometry.init == "rgb":
                 self.init_geometry_from_rgb()
 
-    # -- geometry ----------------------------------------------------------------------------------------
     @property
-    def geometry_encoder(self) -> nnx.Module | None:
-        name = self.config.geometry.tower_name
-        return None if name is None else getattr(self, name)
-
-    def init_geometry_from_rgb(self) -> list[str]:
-        """Copies the RGB SigLIP tower's parameters (head included) into the geometry tower (paths mirror
-        `PaliGemma/img/...`); extra geometry parameters (a 1x1 input conv) keep their init. Call it again
-        after loading RGB weights from openpi or PaliGemma. Returns the copied relative paths."""
-        encoder = self.geometry_encoder
-        if encoder is None or self.config.geometry.kind == "pointcloud":
-            return []
-        targets = dict(P.iter_params(encoder))
-        copied = []
-        for path, param in P.iter_params(self.PaliGemma.img):
-            value = P.param_value(param)
-            if not isinstance(value, jax.ShapeDtypeStruct):
-                value = jnp.array(value, copy=True)  # distinct buffers: the train step donates both
-            P.set_param_value(targets[path], value)
-            copied.append(path)
-        return copied
-
-    def geometry_inputs(self, obs: Observation) -> dict[str, tuple[jax.Array, jax.Array]]:
-        """Per image slot, the encoder input at model resolution (`config.image_resolution`, 224 x 224 for openpi
-        models): (channels [B, H, W, C], valid [B, H, W]).
-
-        Computed from the observation's raw depth, intrinsics, cam_to_base (and ee_pos) -- never precomputed.
-        """
-        cfg = self.config.geometry
-        for field in ("depth", "intrinsics", "cam_to_base"):
-            given = getattr(obs, field) or {}
-            missing = [k for k in self.config.image_keys if k not in given]
-            if missing:
-                raise ValueError(
-                    f"Geometry kind {cfg.kind!r} needs Observation.{field} for every image slot; missing: {missing}. "
-                    "A camera without depth is given with zero depth and mask False."
-                )
-        if cfg.kind != "depth" and cfg.uses_ee and obs.ee_pos is None:
-            raise ValueError(f"Geometry kind {cfg.kind!r} with frame='ee' needs Observation.ee_pos [B, 3].")
-        return {
-            k: geometry_input(
-                cfg, obs.depth[k], obs.intrinsics[k], obs.cam_to_base[k], obs.ee_pos, self.config.image_resolution
-            )
-            for k in self.config.image_keys
-        }
-
-    def _geometry_tokens(self, obs: Observation, key: jax.Array) -> list[jax.Array]:
-        """Per slot, the geometry tokens [B, T_g, width] (one batched encoder call over all slots)."""
-        cfg, keys = self.config.geometry, self.config.image_keys
-        inputs = self.geometry_inputs(obs)
-        channels = jnp.concatenate([inputs[k][0] for k in keys], axis=0)
-        if cfg.kind == "pointcloud":
-            valid = jnp.concatenate([inputs[k][1] for k in keys], axis=0)
-            points, mask = sample_point_cloud(channels, valid, cfg.num_points, key)
-            tokens = self.geometry_encoder(points, mask)
-        else:
-            tokens = self.geometry_encoder(channels)
-        return list(jnp.split(tokens, len(keys), axis=0))
+    def rgb_tower(self) -> SigLIP:
+        return self.PaliGemma.img
 
     # -- prefix: images + prompt -------------------------------------------------------------------------
     def embed_images(self, obs: Observation) -> list[jax.Array]:
@@ -250,19 +200,6 @@ class Pi0(nnx.Module):
         stacked = jnp.concatenate([obs.images[k] for k in keys], axis=0)
         tokens = self.PaliGemma.img(stacked)
         return list(jnp.split(tokens, len(keys), axis=0))
-
-    def embed_cameras(self, obs: Observation, geometry_key: jax.Array | None = None) -> list[list[jax.Array]]:
-        """Per image slot, its token blocks in prefix order: [rgb (+ geometry if fused by add)] or, with
-        fusion='concat', [rgb, geometry]. geometry_key drives point-cloud sampling (default: fixed)."""
-        rgb = self.embed_images(obs)
-        cfg = self.config.geometry
-        if not cfg.enabled:
-            return [[t] for t in rgb]
-        key = jax.random.key(0) if geometry_key is None else geometry_key
-        geom = self._geometry_tokens(obs, key)
-        if cfg.fusion == "add":
-            return [[r + g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]
-        return [[r, g.astype(r.dtype)] for r, g in zip(rgb, geom, strict=True)]
 
     def embed_prefix(
         self, obs: Observation, geometry_key: jax.Array | None = None

@@ -3,6 +3,10 @@
 Patch conv (float32) -> + learned position embedding (float32) -> cast to the compute dtype -> pre-LN
 encoder blocks (scanned, stacked params) -> final LayerNorm -> per-token `head` projection to the LLM
 width. No pooling: a 224 x 224 image with 14 x 14 patches gives 256 tokens.
+
+SmolVLM's vision tower (SmolVLA) is the same network with a different connector: `pixel_shuffle = s` folds
+each s x s block of neighbouring tokens into one token of s^2 x width channels before the head, which then
+has no bias (`head_bias=False`): a 512 x 512 image with 16 x 16 patches gives 1024 tokens, 64 after s = 4.
 """
 
 import dataclasses
@@ -37,6 +41,16 @@ class SiglipConfig:
     num_heads: int
     patch_size: int = 14
     image_size: int = 224
+    pixel_shuffle: int = 1  # s: each s x s token block becomes one token (SmolVLM's connector; 1 = none)
+    head_bias: bool = True
+
+    def __post_init__(self) -> None:
+        grid = self.image_size // self.patch_size
+        if grid % self.pixel_shuffle:
+            raise ValueError(
+                f"SiglipConfig: the {grid} x {grid} patch grid (image_size {self.image_size} / patch_size "
+                f"{self.patch_size}) is not divisible by pixel_shuffle {self.pixel_shuffle}."
+            )
 
     @property
     def head_dim(self) -> int:
@@ -44,7 +58,22 @@ class SiglipConfig:
 
     @property
     def num_tokens(self) -> int:
+        """Patch tokens through the encoder."""
         return (self.image_size // self.patch_size) ** 2
+
+    @property
+    def num_output_tokens(self) -> int:
+        """Tokens the tower returns (after the pixel shuffle)."""
+        return self.num_tokens // self.pixel_shuffle**2
+
+
+def pixel_shuffle(x: jax.Array, scale: int) -> jax.Array:
+    """[N, g*g, D] row-major patch tokens -> [N, (g/s)^2, s*s*D]: the token of block (R, C) holds, for l, k < s,
+    patch (R*s + l, C*s + k) at channels (l*s + k)*D ... +D (SmolVLM's `SmolVLMConnector.pixel_shuffle`)."""
+    n, tokens, d = x.shape
+    g = round(tokens**0.5)
+    x = x.reshape(n, g // scale, scale, g // scale, scale, d).transpose(0, 1, 3, 2, 4, 5)
+    return x.reshape(n, (g // scale) ** 2, scale * scale * d)
 
 
 def decode_variant(variant: str, **overrides) -> SiglipConfig:
@@ -66,10 +95,10 @@ def layer_norm(x: jax.Array, scale: jax.Array, bias: jax.Array, dtype, eps: floa
     return (y + bias).astype(dtype)
 
 
-def _dense(x: jax.Array, kernel: jax.Array, bias: jax.Array, dtype) -> jax.Array:
+def _dense(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, dtype) -> jax.Array:
     x = x.astype(dtype)
     y = jax.lax.dot_general(x, kernel.astype(dtype), (((x.ndim - 1,), (0,)), ((), ())))
-    return y + bias.astype(dtype)
+    return y if bias is None else y + bias.astype(dtype)
 
 
 def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype) -> jax.Array:
@@ -94,8 +123,8 @@ def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype) -> jax.Array:
     return x + y
 
 
-def siglip_forward(p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None) -> jax.Array:
-    """images [N, H, W, C] float (in [-1, 1] for RGB) -> tokens [N, num_tokens, out_width] in `dtype`."""
+def siglip_embed(p: dict, images: jax.Array, cfg: SiglipConfig) -> jax.Array:
+    """Patch conv + learned position embedding: images [N, H, W, C] -> [N, num_tokens, width] float32."""
     x = jnp.asarray(images, jnp.float32)
     x = jax.lax.conv_general_dilated(
         x,
@@ -106,16 +135,31 @@ def siglip_forward(p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_p
     )
     x = x + p["embedding"]["bias"].astype(jnp.float32)
     n, h, w, c = x.shape
-    x = x.reshape(n, h * w, c) + p["pos_embedding"].astype(jnp.float32)
-    x = x.astype(dtype)
+    return x.reshape(n, h * w, c) + p["pos_embedding"].astype(jnp.float32)
+
+
+def siglip_encode(p: dict, embedded: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None) -> jax.Array:
+    """Encoder blocks + final LayerNorm: [N, num_tokens, width] -> same shape in `dtype`."""
 
     def body(carry, layer):
         return _encoder_block(carry, layer[0], cfg.num_heads, dtype), None
 
-    x, _ = P.scan_layers(body, x, p["Transformer"]["encoderblock"], policy_name=remat_policy)
+    x, _ = P.scan_layers(body, embedded.astype(dtype), p["Transformer"]["encoderblock"], policy_name=remat_policy)
     norm = p["Transformer"]["encoder_norm"]
-    x = layer_norm(x, norm["scale"], norm["bias"], dtype)
-    return _dense(x, p["head"]["kernel"], p["head"]["bias"], dtype)
+    return layer_norm(x, norm["scale"], norm["bias"], dtype)
+
+
+def siglip_head(p: dict, encoded: jax.Array, cfg: SiglipConfig, dtype) -> jax.Array:
+    """(Pixel shuffle and) the head: [N, num_tokens, width] -> [N, num_output_tokens, out_width]."""
+    if cfg.pixel_shuffle > 1:
+        encoded = pixel_shuffle(encoded, cfg.pixel_shuffle)
+    return _dense(encoded, p["head"]["kernel"], p["head"].get("bias"), dtype)
+
+
+def siglip_forward(p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None) -> jax.Array:
+    """images [N, H, W, C] float (in [-1, 1] for RGB) -> tokens [N, num_output_tokens, out_width] in `dtype`."""
+    encoded = siglip_encode(p, siglip_embed(p, images, cfg), cfg, dtype, remat_policy)
+    return siglip_head(p, encoded, cfg, dtype)
 
 
 class SigLIP(nnx.Module):
@@ -170,9 +214,13 @@ class SigLIP(nnx.Module):
         self.Transformer = P.ParamGroup(
             encoder_norm=P.ParamGroup(scale=P.ones((w,)), bias=P.zeros((w,))), encoderblock=block
         )
-        # big_vision zero-initialises the head (head_zeroinit=True).
-        self.head = P.ParamGroup(kernel=P.zeros((w, out_width)), bias=P.zeros((out_width,)))
+        # big_vision zero-initialises the head (head_zeroinit=True); SmolVLM's connector is a plain linear map.
+        head_in = w * cfg.pixel_shuffle**2
+        if cfg.head_bias:
+            self.head = P.ParamGroup(kernel=P.zeros((head_in, out_width)), bias=P.zeros((out_width,)))
+        else:
+            self.head = P.ParamGroup(kernel=P.init(lecun, rngs, (head_in, out_width)))
 
     def __call__(self, images: jax.Array) -> jax.Array:
-        """images [N, 224, 224, C] -> tokens [N, 256, out_width] (compute dtype)."""
+        """images [N, image_size, image_size, C] -> tokens [N, num_output_tokens, out_width] (compute dtype)."""
         return siglip_forward(P.module_arrays(self), images, self.cfg, self.dtype, self.remat_policy)
