@@ -6,12 +6,14 @@ time and the expected result (where known). Edit a copy of one of these to start
 
 import dataclasses
 import difflib
+import pathlib
 from collections.abc import Callable
 
 from pointmap_jax.models.gemma import GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig, decode_variant
+from pointmap_jax.models.smolvla import SmolVLAConfig, TextConfig
 from pointmap_jax.training.config import (
     CheckpointConfig,
     CollectRecipe,
@@ -95,6 +97,16 @@ KITCHEN_DEBUG = DataConfig(
     collect=CollectRecipe(("CloseDrawer", "TurnOnStove"), episodes_per_task=2, camera_jitter="low", image_size=64),
 )  # fmt: skip
 POINTMAP_EE = GeometryConfig("pointmap", frame="ee", fusion="add", init="rgb")
+# SmolVLA at the LeRobot fixture's tiny sizes on 64 px images (4 x 4 patches, pixel shuffle 4: 16 tokens per
+# camera), for debug runs and tests; the full size is SmolVLAConfig() (smolvla_base, 450M parameters).
+TINY_SMOLVLA = SmolVLAConfig(
+    vision=SiglipConfig(32, 2, 64, 4, patch_size=4, image_size=64, pixel_shuffle=4, head_bias=False),
+    text=TextConfig(64, 4, 128, 4, 2, 16), expert=TextConfig(48, 4, 256, 4, 2, 16), vocab_size=1024,
+    max_state_dim=8, max_action_dim=8, loss_action_dim=7, chunk_size=10, tokenizer_max_length=24,
+)  # fmt: skip
+# The paper's SmolVLA runs: smolvla_base's dimensions, the kitchen's 7-D actions in the loss, bf16 compute,
+# 128 px cameras resized with padding to the tower's 512 px.
+KITCHEN_SMOLVLA = SmolVLAConfig(loss_action_dim=7, dtype="bfloat16")
 
 
 def _kitchen(name: str, geometry: GeometryConfig, weights: WeightsConfig, steps: int, **overrides) -> TrainConfig:
@@ -119,6 +131,19 @@ def _paper_pi05(name: str, geometry: GeometryConfig, **overrides) -> TrainConfig
 def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
     """The controlled studies: base PaliGemma init, action expert from scratch, 30k steps."""
     return _kitchen(name, geometry, WeightsConfig("paligemma", "data/paligemma/pt_224.npz"), 30_000)
+
+
+def _smolvla(name: str, geometry: GeometryConfig) -> TrainConfig:
+    """The paper's SmolVLA recipe: AdamW 1e-4, cosine with 5% warmup, bf16, batch 64, 60k steps, chunk 50
+    (evaluated executing 25: `eval.py --execute-steps 25`); from LeRobot's smolvla_base when
+    data/lerobot/smolvla_base/pretrained_model exists, from scratch otherwise."""
+    base = pathlib.Path("data/lerobot/smolvla_base/pretrained_model")
+    weights = WeightsConfig("lerobot", str(base)) if base.is_dir() else WeightsConfig()
+    return TrainConfig(
+        name=name, model=dataclasses.replace(KITCHEN_SMOLVLA, geometry=geometry), data=KITCHEN_H50, weights=weights,
+        schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=60_000, decay_lr=2.5e-6),
+        batch_size=64, num_train_steps=60_000,
+    )  # fmt: skip
 
 
 # -- registry -----------------------------------------------------------------------------------------------
@@ -153,6 +178,49 @@ def debug_pointmap() -> TrainConfig:
         base, name="debug_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
         data=dataclasses.replace(base.data, augment=True),
     )  # fmt: skip
+
+
+@register
+def debug_smolvla() -> TrainConfig:
+    """`debug` with a tiny SmolVLA (the LeRobot fixture's sizes) instead of pi0.5.
+
+    Command: `python train.py debug_smolvla --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1 min.
+    """
+    return dataclasses.replace(debug(), name="debug_smolvla", model=TINY_SMOLVLA)
+
+
+@register
+def debug_smolvla_pointmap() -> TrainConfig:
+    """`debug_smolvla` with the EE-frame pointmap tower (a copy of the vision tower and its connector, added to
+    the image tokens) and geometry-consistent augmentation.
+
+    Command: `python train.py debug_smolvla_pointmap --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1.5 min.
+    """
+    base = debug_smolvla()
+    return dataclasses.replace(
+        base, name="debug_smolvla_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
+        data=dataclasses.replace(base.data, augment=True),
+    )  # fmt: skip
+
+
+@register
+def smolvla_kitchen_rgb() -> TrainConfig:
+    """SmolVLA RGB baseline on the 24 kitchen tasks (H50, low jitter), the paper's SmolVLA recipe.
+
+    Command: `python train.py smolvla_kitchen_rgb --exp-name run1`. Hardware: 1 H100 80 GB. Paper: 37.2% average
+    success (randomized cameras 35.9%).
+    """
+    return _smolvla("smolvla_kitchen_rgb", GeometryConfig())
+
+
+@register
+def smolvla_kitchen_pointmap() -> TrainConfig:
+    """SmolVLA + EE pointmap tower (element-wise add), the paper's SmolVLA recipe.
+
+    Command: `python train.py smolvla_kitchen_pointmap --exp-name run1`. Hardware: 1 H100 80 GB. Paper: 41.4%
+    average success (randomized cameras 38.3%).
+    """
+    return _smolvla("smolvla_kitchen_pointmap", POINTMAP_EE)
 
 
 @register

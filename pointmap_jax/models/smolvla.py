@@ -116,6 +116,11 @@ class SmolVLAConfig:
     def image_resolution(self) -> tuple[int, int]:
         return (self.vision.image_size, self.vision.image_size)
 
+    # SmolVLA reads the state as one continuous token and normalises with mean / std (LeRobot's MEAN_STD), as
+    # pi0 does (pi0.5's quantile normalisation and discretised state prompt do not apply).
+    pi05 = False
+    discrete_state_input = False
+
     @property
     def cross_layers(self) -> tuple[int, ...]:
         """Expert layers that cross-attend to the VLM (the others are joint self-attention)."""

@@ -28,7 +28,7 @@ from pointmap_jax.data import normalize as norm
 from pointmap_jax.data.loader import to_model_batch
 from pointmap_jax.data.transforms import actions_from_camera_frame
 from pointmap_jax.geometry import validate_calibration
-from pointmap_jax.models import openpi_io
+from pointmap_jax.models import openpi_io, policies
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
@@ -50,14 +50,15 @@ def _geometry_from_assets(geometry: dict) -> GeometryConfig:
 class Policy:
     def __init__(
         self,
-        model: Pi0,
+        model: policies.Model,
         assets: dict,
         *,
         num_steps: int = 10,
         seed: int = 0,
         tokenizer: str | pathlib.Path | None = None,
     ) -> None:
-        """model: a Pi0 with loaded weights; assets: the checkpoint's assets (`training.checkpoints.build_assets`)."""
+        """model: a Pi0 or SmolVLA with loaded weights; assets: the checkpoint's assets
+        (`training.checkpoints.build_assets`)."""
         self.assets = assets
         config = model.config
         self.config = config
@@ -103,6 +104,14 @@ class Policy:
         assets = read_assets(checkpoint)
         params = openpi_io.load_openpi_params(checkpoint)
         model_assets = assets["model"]
+        if model_assets.get("kind", "pi0") == "smolvla":
+            config = policies.smolvla_config_from_dict(
+                model_assets["smolvla"], geometry=_geometry_from_assets(assets["geometry"]),
+                **({"dtype": dtype} if dtype else {}),
+            )  # fmt: skip
+            model = nnx.eval_shape(lambda: policies.make_model(config, rngs=nnx.Rngs(0)))
+            openpi_io.load_into_model(model, params)
+            return cls(model, assets, **kwargs)
         config = openpi_io.infer_config(
             params,
             action_horizon=model_assets["action_horizon"],

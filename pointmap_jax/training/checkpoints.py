@@ -19,7 +19,7 @@ import jax
 import orbax.checkpoint as ocp
 
 from pointmap_jax.data.normalize import NormStats
-from pointmap_jax.models import openpi_io
+from pointmap_jax.models import openpi_io, policies
 from pointmap_jax.training.config import CheckpointConfig, TrainConfig
 from pointmap_jax.training.optimizer import path_str
 from pointmap_jax.training.train_step import TrainState
@@ -33,10 +33,17 @@ def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict
         "geometry": config.model.geometry.assets(),
         "camera_slots": [list(x) for x in config.data.camera_slots],
         "model": {
+            "kind": policies.kind(config.model),
             "action_horizon": config.model.action_horizon,
             "max_token_len": config.model.max_token_len,
             "discrete_state_input": config.model.discrete_state_input,
             "image_keys": list(config.model.image_keys),
+            # pi0's dimensions are all in its parameter shapes; SmolVLA's heads and layer pattern are not
+            **(
+                {"smolvla": policies.smolvla_config_to_dict(config.model)}
+                if policies.kind(config.model) == "smolvla"
+                else {}
+            ),
         },
         "data": {
             "image_size": config.data.image_size,

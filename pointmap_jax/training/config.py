@@ -5,7 +5,9 @@ import dataclasses
 import pathlib
 from typing import Literal
 
+from pointmap_jax.models import policies
 from pointmap_jax.models.pi0 import Pi0Config
+from pointmap_jax.models.policies import ModelConfig
 from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig
 
 KITCHEN_CAMERA_SLOTS = (
@@ -60,10 +62,11 @@ class DataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class WeightsConfig:
-    """Initial weights: none (random), an openpi checkpoint (`params` dir or the dir holding it), or a
-    big_vision PaliGemma npz. New geometry subtrees are filled as GeometryConfig.init says."""
+    """Initial weights: none (random), an openpi checkpoint (`params` dir or the dir holding it), a
+    big_vision PaliGemma npz, or (SmolVLA) a LeRobot `pretrained_model` folder. New geometry subtrees are filled
+    as GeometryConfig.init says."""
 
-    kind: Literal["none", "openpi", "paligemma"] = "none"
+    kind: Literal["none", "openpi", "paligemma", "lerobot"] = "none"
     path: str | None = None
 
 
@@ -103,7 +106,7 @@ class LoggingConfig:
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     name: str
-    model: Pi0Config = Pi0Config()
+    model: ModelConfig = Pi0Config()
     data: DataConfig = DataConfig()
     weights: WeightsConfig = WeightsConfig()
     optimizer: OptimizerConfig = OptimizerConfig()
@@ -138,7 +141,8 @@ class TrainConfig:
             frozen = self.model.freeze_filter()
             return lambda path: not frozen(path)
         if self.freeze == "rgb_tower":
-            return lambda path: not path.startswith("PaliGemma/img/")
+            rgb = "vision/" if policies.kind(self.model) == "smolvla" else "PaliGemma/img/"
+            return lambda path: not path.startswith(rgb)
         if geometry_root is None:
             raise ValueError("freeze='new_subtrees' needs a geometry tower (model.geometry.kind != 'none').")
         return lambda path: path.startswith(geometry_root + "/")

@@ -18,9 +18,9 @@ from pointmap_jax.data.dataset import DemoDataset
 from pointmap_jax.data.loader import Loader
 from pointmap_jax.data.stats import dataset_stats
 from pointmap_jax.data.synthetic import SyntheticKitchen
-from pointmap_jax.models import flops
+from pointmap_jax.models import flops, policies
 from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0
+from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
 from pointmap_jax.training import sharding, tracking
 from pointmap_jax.training.checkpoints import Checkpointer, build_assets, prepare_run_dir
@@ -135,7 +135,7 @@ def _online_rerender(config: TrainConfig, dataset):
     )  # fmt: skip
 
 
-def _camera_views_png(batch: dict, model: Pi0, path: pathlib.Path) -> None:
+def _camera_views_png(batch: dict, model: policies.Model, path: pathlib.Path) -> None:
     """First batch's camera views (up to 4 examples): RGB row, and the pointmap as a colour image."""
     from PIL import Image
 
@@ -186,7 +186,7 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
     )  # fmt: skip
 
     with jax.set_mesh(mesh):
-        model = Pi0(config.model, rngs=nnx.Rngs(config.seed))
+        model = policies.make_model(config.model, rngs=nnx.Rngs(config.seed))
         weight_summary = load_initial_weights(model, config.weights)
         graphdef, params = nnx.split(model, nnx.Param)
         del model
@@ -226,7 +226,9 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         )  # fmt: skip
         rng = jax.random.key(config.seed)
         schedule = config.schedule.create()
-        step_flops = flops.train_step_flops(config.model, config.batch_size)
+        # analytic FLOPs (MFU) are counted for pi0 / pi0.5; SmolVLA runs log step times and throughput only
+        pi0 = isinstance(config.model, Pi0Config)
+        step_flops = flops.train_step_flops(config.model, config.batch_size) if pi0 else None
         assets = build_assets(config, stats, weight_summary)
         metrics_path = run_dir / "metrics.jsonl"
         records: list[dict] = []
@@ -262,9 +264,10 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
                     "step": done, "loss": loss, "grad_norm": grad_norm, "param_norm": float(info["param_norm"]),
                     "learning_rate": float(schedule(step)), "seconds_per_step": dt,
                     "samples_per_s": config.batch_size / dt,
-                    "tflops_per_device": step_flops / dt / jax.device_count() / 1e12,
-                    "mfu": step_flops / dt / jax.device_count() / (config.peak_tflops_per_device * 1e12),
                 }  # fmt: skip
+                if step_flops is not None:
+                    record["tflops_per_device"] = step_flops / dt / jax.device_count() / 1e12
+                    record["mfu"] = step_flops / dt / jax.device_count() / (config.peak_tflops_per_device * 1e12)
                 records.append(record)
                 if is_main:
                     with metrics_path.open("a") as f:

@@ -1,16 +1,15 @@
-"""Initial weights for a run: random, an openpi checkpoint, or a big_vision PaliGemma npz, with new
-geometry subtrees filled as configured (copied from the RGB tower or left at random init)."""
+"""Initial weights for a run: random, an openpi checkpoint, a big_vision PaliGemma npz or (SmolVLA) a LeRobot
+checkpoint, with new geometry subtrees filled as configured (copied from the RGB tower or left at random init)."""
 
 import logging
 
-from pointmap_jax.models import openpi_io
-from pointmap_jax.models.pi0 import Pi0
+from pointmap_jax.models import openpi_io, policies
 from pointmap_jax.training.config import WeightsConfig
 
 log = logging.getLogger(__name__)
 
 
-def load_initial_weights(model: Pi0, cfg: WeightsConfig) -> dict[str, list[str]]:
+def load_initial_weights(model: policies.Model, cfg: WeightsConfig) -> dict[str, list[str]]:
     """Loads `cfg` into `model` in place; returns {"loaded": [...], "initialised": [...]} top-level subtrees."""
     all_paths = list(openpi_io.model_params(model))
     if cfg.kind == "none":
@@ -18,8 +17,18 @@ def load_initial_weights(model: Pi0, cfg: WeightsConfig) -> dict[str, list[str]]
     else:
         if cfg.path is None:
             raise ValueError(f"weights.kind={cfg.kind!r} needs weights.path.")
+        family = policies.kind(model.config)
+        if (cfg.kind == "lerobot") != (family == "smolvla"):
+            raise ValueError(f"weights.kind={cfg.kind!r} cannot initialise a {family} model; SmolVLA loads "
+                             "'lerobot' checkpoints, pi0 / pi0.5 'openpi' or 'paligemma' ones.")  # fmt: skip
         if cfg.kind == "openpi":
             params = openpi_io.load_openpi_params(cfg.path)
+            allow = model.config.geometry.new_params_regex()
+        elif cfg.kind == "lerobot":
+            from pointmap_jax.models.lerobot_io import load_lerobot_smolvla
+
+            source, _ = load_lerobot_smolvla(cfg.path)
+            params = openpi_io.model_params(source)
             allow = model.config.geometry.new_params_regex()
         else:
             params = openpi_io.load_paligemma_npz(cfg.path)

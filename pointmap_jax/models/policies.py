@@ -1,0 +1,44 @@
+"""The policy families behind one interface (pi0 / pi0.5 and SmolVLA): build a model from its config, and
+write / rebuild a config into / from a checkpoint's assets. Both families share the Observation, the
+`compute_loss(rng, obs, actions)` / `sample_actions(rng, obs, num_steps=, noise=)` methods and the geometry
+towers, so training, evaluation and serving take either."""
+
+import dataclasses
+
+from flax import nnx
+
+from pointmap_jax.models.geometry_encoders import GeometryConfig
+from pointmap_jax.models.pi0 import Pi0, Pi0Config
+from pointmap_jax.models.siglip import SiglipConfig
+from pointmap_jax.models.smolvla import SmolVLA, SmolVLAConfig, TextConfig
+
+ModelConfig = Pi0Config | SmolVLAConfig
+Model = Pi0 | SmolVLA
+
+
+def kind(config: ModelConfig) -> str:
+    """'pi0' (pi0 and pi0.5) or 'smolvla'."""
+    if isinstance(config, SmolVLAConfig):
+        return "smolvla"
+    if isinstance(config, Pi0Config):
+        return "pi0"
+    raise TypeError(f"model config must be a Pi0Config or a SmolVLAConfig, got {type(config).__name__}.")
+
+
+def make_model(config: ModelConfig, *, rngs: nnx.Rngs) -> Model:
+    return SmolVLA(config, rngs=rngs) if kind(config) == "smolvla" else Pi0(config, rngs=rngs)
+
+
+def smolvla_config_to_dict(config: SmolVLAConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+def smolvla_config_from_dict(data: dict, **overrides) -> SmolVLAConfig:
+    """The inverse of `smolvla_config_to_dict` (a checkpoint's assets); `overrides` replace fields."""
+    fields = dict(data)
+    fields["vision"] = SiglipConfig(**fields["vision"])
+    fields["text"], fields["expert"] = TextConfig(**fields["text"]), TextConfig(**fields["expert"])
+    fields["geometry"] = GeometryConfig(**fields["geometry"])
+    fields["image_keys"] = tuple(fields["image_keys"])
+    fields.update(overrides)
+    return SmolVLAConfig(**fields)
