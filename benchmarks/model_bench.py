@@ -1,12 +1,14 @@
-"""Full-size pi0.5 on one accelerator: sample_actions latency and training-step time / MFU.
+"""Full-size pi0.5 (or pi0, SmolVLA) on one accelerator: sample_actions latency and training-step time / MFU.
 
     python -m benchmarks.model_bench [--batch 32] [--latency-batch 1] [--num-steps 10] [--repeats 10]
-        [--config pi05|pi0] [--geometry none pointmap plucker ...] [--peak-tflops 989]
+        [--config pi05|pi0|smolvla] [--geometry none pointmap plucker ...] [--peak-tflops 989]
 
 Randomly initialised weights (timing does not depend on their values), 3 cameras at 224 x 224, bf16
 compute with float32 master weights, AdamW, remat `nothing_saveable`. Inference uses bf16 weights, as
 openpi's policy loader does. MFU = analytic model FLOPs (`models/flops.py`, unit-tested against XLA's cost
-analysis) / step time / peak dense bf16 FLOP/s of the device (H100 SXM datasheet: 989 TFLOP/s).
+analysis) / step time / peak dense bf16 FLOP/s of the device (H100 SXM datasheet: 989 TFLOP/s). SmolVLA
+(smolvla_base's dimensions, images resized with padding to its 512 px tower) has no analytic count: its rows
+report XLA's cost-analysis FLOPs of the compiled step instead (`flops_source`).
 Each `--geometry` kind (RGB-only `none`, the pointmap tower, the baselines) is measured in the same run.
 Geometry inputs are computed inside the jitted call from depth, K and cam_to_base, as in training.
 """
@@ -21,15 +23,16 @@ from flax import nnx
 
 from benchmarks.record import time_fn, write_record
 from pointmap_jax import geometry as geo
-from pointmap_jax.models import flops
+from pointmap_jax.models import flops, policies
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0, Pi0Config
+from pointmap_jax.models.pi0 import Pi0Config
+from pointmap_jax.models.smolvla import SmolVLAConfig
 from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig, make_optimizer
 from pointmap_jax.training.train_step import init_train_state, make_train_step
 
 
-def fake_batch(config: Pi0Config, batch: int, key: jax.Array) -> tuple[Observation, jax.Array]:
+def fake_batch(config: policies.ModelConfig, batch: int, key: jax.Array) -> tuple[Observation, jax.Array]:
     keys = jax.random.split(key, 5)
     slots = config.image_keys
     images = {k: jax.random.uniform(keys[0], (batch, 224, 224, 3), minval=-1, maxval=1) for k in slots}
@@ -49,8 +52,18 @@ def fake_batch(config: Pi0Config, batch: int, key: jax.Array) -> tuple[Observati
     return obs, jax.random.normal(keys[3], (batch, config.action_horizon, config.action_dim))
 
 
-def bench_latency(config: Pi0Config, batch: int, num_steps: int, repeats: int) -> dict:
-    model = Pi0(config, rngs=nnx.Rngs(0))
+def _analytic(config: policies.ModelConfig) -> bool:
+    return policies.kind(config) == "pi0"
+
+
+def _xla_flops(compiled) -> float | None:
+    analysis = compiled.cost_analysis()
+    analysis = analysis[0] if isinstance(analysis, list) else analysis
+    return None if not analysis or "flops" not in analysis else float(analysis["flops"])
+
+
+def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repeats: int) -> dict:
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
     params = jax.tree.map(lambda x: x.astype(jnp.bfloat16), params)
     obs, _ = fake_batch(config, batch, jax.random.key(1))
@@ -60,12 +73,16 @@ def bench_latency(config: Pi0Config, batch: int, num_steps: int, repeats: int) -
         return nnx.merge(graphdef, params).sample_actions(rng, obs, num_steps=num_steps)
 
     timing = time_fn(sample, params, obs, jax.random.key(2), warmup=3, repeats=repeats)
+    if _analytic(config):
+        count, source = flops.sample_flops(config, batch, num_steps), "analytic"
+    else:
+        count, source = _xla_flops(sample.lower(params, obs, jax.random.key(2)).compile()), "xla_cost_analysis"
     del params, model
-    return {"batch": batch, "num_steps": num_steps, **timing, "flops": flops.sample_flops(config, batch, num_steps)}
+    return {"batch": batch, "num_steps": num_steps, **timing, "flops": count, "flops_source": source}
 
 
-def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: float) -> dict:
-    model = Pi0(config, rngs=nnx.Rngs(0))
+def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, peak_flops: float) -> dict:
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
     del model
     tx = make_optimizer(OptimizerConfig(), ScheduleConfig())
@@ -90,7 +107,7 @@ def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: fl
         return metrics["loss"]
 
     timing = time_fn(run, warmup=2, repeats=repeats)
-    model_flops = flops.train_step_flops(config, batch)
+    model_flops = flops.train_step_flops(config, batch) if _analytic(config) else _xla_flops(step)
     achieved = model_flops / timing["median_s"]
     memory = jax.devices()[0].memory_stats() or {}
     return {
@@ -98,6 +115,7 @@ def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: fl
         **timing,
         "samples_per_s": batch / timing["median_s"],
         "model_flops_per_step": model_flops,
+        "flops_source": "analytic" if _analytic(config) else "xla_cost_analysis",
         "tflops_per_s": achieved / 1e12,
         "mfu": achieved / peak_flops,
         "step_memory_bytes": step_bytes,
@@ -108,7 +126,7 @@ def bench_train_step(config: Pi0Config, batch: int, repeats: int, peak_flops: fl
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default="pi05", choices=("pi05", "pi0"))
+    parser.add_argument("--config", default="pi05", choices=("pi05", "pi0", "smolvla"))
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--latency-batch", type=int, default=1)
     parser.add_argument("--num-steps", type=int, default=10)
@@ -124,12 +142,17 @@ def main() -> None:
     parser.add_argument("--tiny", action="store_true", help="tiny dummy variants: a CPU smoke run of this script")
     args = parser.parse_args()
 
-    base = Pi0Config(pi05=args.config == "pi05")
-    if args.tiny:
-        base = Pi0Config.from_variants(
-            paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=base.pi05,
-            vocab_size=1024,
-        )  # fmt: skip
+    if args.config == "smolvla":
+        import configs
+
+        base = configs.TINY_SMOLVLA if args.tiny else SmolVLAConfig(dtype="bfloat16", remat_policy="nothing_saveable")
+    else:
+        base = Pi0Config(pi05=args.config == "pi05")
+        if args.tiny:
+            base = Pi0Config.from_variants(
+                paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=base.pi05,
+                vocab_size=1024,
+            )  # fmt: skip
     record = {"config": args.config, "batch": args.batch, "latency_batch": args.latency_batch, "kinds": {}}
     path = None
     for kind in args.geometry:

@@ -20,7 +20,10 @@ def parse(argv: list[str]) -> TrainConfig:
         base = configs.get_config(argv[0])
     except ValueError as err:
         raise SystemExit(str(err)) from None
-    return tyro.cli(TrainConfig, default=base, args=argv[1:], description=configs.describe(argv[0]))
+    # The model field is a union (Pi0Config | SmolVLAConfig): without AvoidSubcommands tyro would ask for a
+    # subcommand naming the family; the named config has already chosen it, and its fields stay overridable.
+    return tyro.cli(TrainConfig, default=base, args=argv[1:], description=configs.describe(argv[0]),
+                    config=(tyro.conf.AvoidSubcommands,))  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:
