@@ -20,7 +20,7 @@ import configs
 from benchmarks.record import write_record
 from pointmap_jax.data.normalize import NormStats
 from pointmap_jax.eval import rollout, tables
-from pointmap_jax.models.pi0 import Pi0
+from pointmap_jax.models import policies
 from pointmap_jax.models.tokenizer import WordHashTokenizer
 from pointmap_jax.serving.policy import Policy
 from pointmap_jax.training.checkpoints import build_assets
@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--tiny", action="store_true", help="the debug model: a CPU smoke run of this script")
     args = parser.parse_args()
     config = configs.get_config("debug_pointmap" if args.tiny else "pi05_kitchen_pointmap")
-    model = Pi0(config.model, rngs=nnx.Rngs(0))
+    model = policies.make_model(config.model, rngs=nnx.Rngs(0))
     if not args.tiny:
         graphdef, params = nnx.split(model, nnx.Param)
         model = nnx.merge(graphdef, jax.tree.map(lambda x: x.astype(jnp.bfloat16), params))

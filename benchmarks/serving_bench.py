@@ -22,8 +22,8 @@ from flax import nnx
 import configs
 from benchmarks.record import write_record
 from pointmap_jax.data.normalize import NormStats
+from pointmap_jax.models import policies
 from pointmap_jax.models.geometry_encoders import GeometryConfig
-from pointmap_jax.models.pi0 import Pi0
 from pointmap_jax.serving.policy import Policy
 from pointmap_jax.serving.serve import PolicyServer
 from pointmap_jax.training.checkpoints import build_assets
@@ -44,7 +44,7 @@ def main() -> None:
         model=dataclasses.replace(base.model, geometry=GeometryConfig(args.geometry)),
         data=DataConfig(kind="synthetic", image_size=224),
     )
-    model = Pi0(config.model, rngs=nnx.Rngs(0))
+    model = policies.make_model(config.model, rngs=nnx.Rngs(0))
     if not args.tiny:  # inference weights in bf16, as openpi's policy loader restores them
         graphdef, params = nnx.split(model, nnx.Param)
         model = nnx.merge(graphdef, jax.tree.map(lambda x: x.astype(jnp.bfloat16), params))

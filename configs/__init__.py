@@ -136,13 +136,14 @@ def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
 def _smolvla(name: str, geometry: GeometryConfig) -> TrainConfig:
     """The paper's SmolVLA recipe: AdamW 1e-4, cosine with 5% warmup, bf16, batch 64, 60k steps, chunk 50
     (evaluated executing 25: `eval.py --execute-steps 25`); from LeRobot's smolvla_base when
-    data/lerobot/smolvla_base/pretrained_model exists, from scratch otherwise."""
+    data/lerobot/smolvla_base/pretrained_model exists, fine-tuned as LeRobot does (vision tower and VLM frozen),
+    from scratch and fully trained otherwise."""
     base = pathlib.Path("data/lerobot/smolvla_base/pretrained_model")
     weights = WeightsConfig("lerobot", str(base)) if base.is_dir() else WeightsConfig()
     return TrainConfig(
         name=name, model=dataclasses.replace(KITCHEN_SMOLVLA, geometry=geometry), data=KITCHEN_H50, weights=weights,
         schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=60_000, decay_lr=2.5e-6),
-        batch_size=64, num_train_steps=60_000,
+        batch_size=64, num_train_steps=60_000, freeze="vlm" if base.is_dir() else "none",
     )  # fmt: skip
 
 

@@ -26,7 +26,11 @@ def kind(config: ModelConfig) -> str:
 
 
 def make_model(config: ModelConfig, *, rngs: nnx.Rngs) -> Model:
-    return SmolVLA(config, rngs=rngs) if kind(config) == "smolvla" else Pi0(config, rngs=rngs)
+    """A randomly initialised model, built inside one jit: every initializer runs in one compiled program
+    (built eagerly, each parameter shape compiles its own small XLA programs: ~35 s for the tiny debug model on
+    a 2-core CPU against ~21 s here, and one persistent-cache entry instead of hundreds)."""
+    cls = SmolVLA if kind(config) == "smolvla" else Pi0
+    return nnx.jit(lambda r: cls(config, rngs=r))(rngs)
 
 
 def smolvla_config_to_dict(config: SmolVLAConfig) -> dict:

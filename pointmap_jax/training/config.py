@@ -119,7 +119,9 @@ class TrainConfig:
     num_train_steps: int = 30_000
     accum_steps: int = 1
     ema_decay: float | None = None
-    freeze: Literal["none", "lora", "rgb_tower", "new_subtrees"] = "none"
+    # "vlm" (SmolVLA): LeRobot's default fine-tuning, the vision tower and the VLM frozen (freeze_vision_encoder,
+    # train_expert_only); the expert, the projections and any geometry tower train.
+    freeze: Literal["none", "lora", "rgb_tower", "new_subtrees", "vlm"] = "none"
     seed: int = 42
     resume: bool = False
     overwrite: bool = False
@@ -140,6 +142,10 @@ class TrainConfig:
         if self.freeze == "lora":
             frozen = self.model.freeze_filter()
             return lambda path: not frozen(path)
+        if self.freeze == "vlm":
+            if policies.kind(self.model) != "smolvla":
+                raise ValueError("freeze='vlm' is SmolVLA's expert-only fine-tuning; pi0 models use 'lora'.")
+            return lambda path: not path.startswith(("vision/", "vlm/"))
         if self.freeze == "rgb_tower":
             rgb = "vision/" if policies.kind(self.model) == "smolvla" else "PaliGemma/img/"
             return lambda path: not path.startswith(rgb)

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import pytest
 from flax import nnx
 
-from pointmap_jax.models import flops
+from pointmap_jax.models import flops, policies
 from pointmap_jax.models.gemma import GemmaConfig
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation
-from pointmap_jax.models.pi0 import Pi0, Pi0Config, make_attn_mask
+from pointmap_jax.models.pi0 import Pi0Config, make_attn_mask
 from pointmap_jax.models.siglip import SiglipConfig
 
 
@@ -46,7 +46,7 @@ def _close(ours: int, xla: float) -> bool:
 @pytest.mark.parametrize("pi05", [False, True])
 def test_forward_flops_match_xla_cost_analysis(pi05):
     config = _config(pi05)
-    model = Pi0(config, rngs=nnx.Rngs(0))
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     batch = 2
     x_t = jnp.zeros((batch, config.action_horizon, config.action_dim))
     # both outputs returned so that XLA cannot drop the prefix's last-layer work (the scanned model can't)
@@ -58,7 +58,7 @@ def test_forward_flops_match_xla_cost_analysis(pi05):
 
 def test_sample_flops_compose_prefill_and_cached_steps():
     config = _config(True)
-    model = Pi0(config, rngs=nnx.Rngs(0))
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     obs = _obs(config, 1)
     llm = model.PaliGemma.llm
     vision = _xla_flops(model.embed_images, obs)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from pointmap_jax.models import flops, openpi_io
+from pointmap_jax.models import flops, openpi_io, policies
 from pointmap_jax.models import params as P
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation, observation_from_cameras
@@ -59,7 +59,7 @@ def _randomize(model: nnx.Module, seed: int) -> None:
 def test_pointmap_tower_is_rgb_copy_after_openpi_load(openpi_fixtures):
     params = openpi_io.load_openpi_params(openpi_fixtures / "tiny_pi05_seed0" / "checkpoint")
     config = openpi_io.infer_config(params, action_horizon=10, max_token_len=32, geometry=GeometryConfig("pointmap"))
-    model = Pi0(config, rngs=nnx.Rngs(0))
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     openpi_io.load_into_model(model, params, allow_missing=config.geometry.new_params_regex())
     copied = model.init_geometry_from_rgb()
     rgb = {p: P.param_value(v) for p, v in P.iter_params(model.PaliGemma.img)}
@@ -74,9 +74,9 @@ def test_pointmap_tower_is_rgb_copy_after_openpi_load(openpi_fixtures):
 def test_zero_pointmap_tower_reproduces_rgb_only_outputs(openpi_fixtures):
     params = openpi_io.load_openpi_params(openpi_fixtures / "tiny_pi05_seed0" / "checkpoint")
     base = openpi_io.infer_config(params, action_horizon=10, max_token_len=32, dtype="float32", remat_policy=None)
-    rgb_model = Pi0(base, rngs=nnx.Rngs(0))
+    rgb_model = policies.make_model(base, rngs=nnx.Rngs(0))
     openpi_io.load_into_model(rgb_model, params)
-    pm_model = Pi0(dataclasses.replace(base, geometry=GeometryConfig("pointmap")), rngs=nnx.Rngs(0))
+    pm_model = policies.make_model(dataclasses.replace(base, geometry=GeometryConfig("pointmap")), rngs=nnx.Rngs(0))
     openpi_io.load_into_model(pm_model, params, allow_missing="PointmapTower/.*")
     _randomize(pm_model.PointmapTower, 1)
     head = pm_model.PointmapTower.head
@@ -107,7 +107,7 @@ PAPER_VARIANTS = [
 @pytest.mark.parametrize("geometry", PAPER_VARIANTS, ids=lambda g: f"{g.kind}-{g.frame}-{g.fusion}-{g.init}")
 def test_variant_trains_samples_and_gets_gradients_everywhere(geometry):
     config = dataclasses.replace(TINY, geometry=geometry)
-    model = Pi0(config, rngs=nnx.Rngs(0))
+    model = policies.make_model(config, rngs=nnx.Rngs(0))
     _randomize(model, 0)
     graphdef, params = nnx.split(model, nnx.Param)
     obs = _scene_obs(2, np.random.default_rng(2))

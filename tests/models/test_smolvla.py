@@ -190,3 +190,14 @@ def test_geometry_tower_on_smolvla_starts_as_the_vision_tower_and_trains(fixture
     assert all(np.isfinite(norms)) and max(norms) > 0  # the tower is in the loss
     actions_out = nnx.merge(graphdef, state).sample_actions(jax.random.key(1), obs, num_steps=2)
     assert actions_out.shape == (batch, c.chunk_size, c.max_action_dim) and np.isfinite(np.asarray(actions_out)).all()
+
+
+def test_vlm_freeze_is_lerobots_expert_only_fine_tuning():
+    import configs
+
+    trainable = dataclasses.replace(configs.get_config("debug_smolvla_pointmap"), freeze="vlm").trainable()
+    assert not trainable("vision/embedding/kernel") and not trainable("vlm/layers/q_proj")
+    assert trainable("expert/cross_layers/k_proj") and trainable("state_proj/kernel")
+    assert trainable("PointmapTower/head/kernel")  # the new tower trains
+    with pytest.raises(ValueError, match="SmolVLA"):
+        dataclasses.replace(configs.get_config("debug"), freeze="vlm").trainable()

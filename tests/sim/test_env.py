@@ -160,16 +160,22 @@ def test_observed_depth_unprojects_onto_the_counter_top(env, fns):
         assert np.abs(np.asarray(points)[top][:, 2] - top_in_base).max() < 2e-3
 
 
-def test_palettes_follow_the_style_and_match_mujoco_colours(env):
+def _palettes(env, keys):
+    """The palettes `env.reset` draws for `keys`: jitted with only the palette kept, so XLA drops the physics
+    (an un-jitted vmap of reset runs MJX's forward op by op: thousands of small compiles)."""
+    return np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).palette))(keys))
+
+
+def test_palettes_follow_the_style_and_match_mujoco_colours(env, fns):
     env_unseen = make_env("TurnOnSinkFaucet", style="unseen", image_size=SIZE)
     assert len(TASKS) == 24 and len(FIXTURE_TASKS) + len(OBJECT_TASKS) == 24
     keys = jax.random.split(jax.random.key(0), 16)
-    unseen = np.asarray(jax.vmap(env_unseen.reset)(keys).palette)
-    assert set(unseen) <= set(UNSEEN_PALETTES)
-    env_seen = env
-    seen_state = jax.vmap(env_seen.reset)(keys)
-    assert set(np.asarray(seen_state.palette)) <= set(SEEN_PALETTES) and len(set(np.asarray(seen_state.palette))) > 1
-    one = jax.tree.map(lambda x: x[0], seen_state)
+    assert set(_palettes(env_unseen, keys)) <= set(UNSEEN_PALETTES)
+    env_seen, reset = env, fns[0]
+    seen = _palettes(env_seen, keys)
+    assert set(seen) <= set(SEEN_PALETTES) and len(set(seen)) > 1
+    one = reset(keys[0])
+    assert int(one.palette) == seen[0]
     model, data = env_seen.to_mujoco(one)
     counter = model.geom("counter_left").id
     np.testing.assert_allclose(model.geom_rgba[counter], env_seen.palettes[int(one.palette), counter])
