@@ -7,8 +7,9 @@ Randomly initialised weights (timing does not depend on their values), 3 cameras
 compute with float32 master weights, AdamW, remat `nothing_saveable`. Inference uses bf16 weights, as
 openpi's policy loader does. MFU = analytic model FLOPs (`models/flops.py`, unit-tested against XLA's cost
 analysis) / step time / peak dense bf16 FLOP/s of the device (H100 SXM datasheet: 989 TFLOP/s). SmolVLA
-(smolvla_base's dimensions, images resized with padding to its 512 px tower) has no analytic count: its rows
-report XLA's cost-analysis FLOPs of the compiled step instead (`flops_source`).
+(smolvla_base's dimensions, images resized with padding to its 512 px tower) has no analytic count yet, so its
+rows carry no FLOPs or MFU (XLA's cost analysis counts a scanned layer once: it is no substitute; the records of
+2026-12-17 that carry `flops_source: xla_cost_analysis` undercount for that reason).
 Each `--geometry` kind (RGB-only `none`, the pointmap tower, the baselines) is measured in the same run.
 Geometry inputs are computed inside the jitted call from depth, K and cam_to_base, as in training.
 """
@@ -56,12 +57,6 @@ def _analytic(config: policies.ModelConfig) -> bool:
     return policies.kind(config) == "pi0"
 
 
-def _xla_flops(compiled) -> float | None:
-    analysis = compiled.cost_analysis()
-    analysis = analysis[0] if isinstance(analysis, list) else analysis
-    return None if not analysis or "flops" not in analysis else float(analysis["flops"])
-
-
 def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repeats: int) -> dict:
     model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
@@ -73,12 +68,9 @@ def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repe
         return nnx.merge(graphdef, params).sample_actions(rng, obs, num_steps=num_steps)
 
     timing = time_fn(sample, params, obs, jax.random.key(2), warmup=3, repeats=repeats)
-    if _analytic(config):
-        count, source = flops.sample_flops(config, batch, num_steps), "analytic"
-    else:
-        count, source = _xla_flops(sample.lower(params, obs, jax.random.key(2)).compile()), "xla_cost_analysis"
+    count = flops.sample_flops(config, batch, num_steps) if _analytic(config) else None
     del params, model
-    return {"batch": batch, "num_steps": num_steps, **timing, "flops": count, "flops_source": source}
+    return {"batch": batch, "num_steps": num_steps, **timing, "flops": count}
 
 
 def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, peak_flops: float) -> dict:
@@ -107,17 +99,16 @@ def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, pea
         return metrics["loss"]
 
     timing = time_fn(run, warmup=2, repeats=repeats)
-    model_flops = flops.train_step_flops(config, batch) if _analytic(config) else _xla_flops(step)
-    achieved = model_flops / timing["median_s"]
+    model_flops = flops.train_step_flops(config, batch) if _analytic(config) else None
+    achieved = None if model_flops is None else model_flops / timing["median_s"]
     memory = jax.devices()[0].memory_stats() or {}
     return {
         "batch": batch,
         **timing,
         "samples_per_s": batch / timing["median_s"],
         "model_flops_per_step": model_flops,
-        "flops_source": "analytic" if _analytic(config) else "xla_cost_analysis",
-        "tflops_per_s": achieved / 1e12,
-        "mfu": achieved / peak_flops,
+        "tflops_per_s": None if achieved is None else achieved / 1e12,
+        "mfu": None if achieved is None else achieved / peak_flops,
         "step_memory_bytes": step_bytes,
         "process_peak_memory_bytes": memory.get("peak_bytes_in_use"),
         "device_memory_bytes": memory.get("bytes_limit"),
@@ -173,10 +164,10 @@ def main() -> None:
                 gc.collect()  # the failed attempt's buffers go with its traceback
             else:
                 t = row["train_step"]
+                mfu = "" if t["mfu"] is None else f", {t['tflops_per_s']:.0f} TFLOP/s, MFU {100 * t['mfu']:.1f}%"
                 print(f"[{kind}] train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, "
-                      f"{t['samples_per_s']:.1f} samples/s, {t['tflops_per_s']:.0f} TFLOP/s, "
-                      f"MFU {100 * t['mfu']:.1f}%, step memory {(t['step_memory_bytes'] or 0) / 2**30:.1f} GiB",
-                      flush=True)  # fmt: skip
+                      f"{t['samples_per_s']:.1f} samples/s{mfu}, step memory "
+                      f"{(t['step_memory_bytes'] or 0) / 2**30:.1f} GiB", flush=True)  # fmt: skip
         path = write_record("model_bench", record, path)
     print(f"wrote {path}")
 

@@ -177,6 +177,9 @@ def infer_smolvla_config(policy_config: dict, backbone: dict, tensors: dict, **o
         if key in pc and pc[key] != supported and not (key == "num_expert_layers" and pc[key] == pc["num_vlm_layers"]):
             raise ValueError(f"SmolVLA config.json: {key}={pc[key]!r} is not supported (only {supported!r}).")
     text_cfg, vision_cfg = backbone.get("text_config", {}), backbone.get("vision_config", {})
+    if vision_cfg.get("layer_norm_eps", 1e-6) != 1e-6:  # the SigLIP tower's LayerNorm epsilon is fixed
+        raise ValueError(f"SmolVLA backbone: vision layer_norm_eps {vision_cfg['layer_norm_eps']} is not supported "
+                         "(SmolVLM's is 1e-6).")  # fmt: skip
     width, _, patch, _ = _shape(tensors, f"{VISION}embeddings.patch_embedding.weight")
     n_patches = _shape(tensors, f"{VISION}embeddings.position_embedding.weight")[0]
     grid = round(n_patches**0.5)
