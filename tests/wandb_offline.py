@@ -8,12 +8,25 @@ framing in 32 KiB blocks (each chunk: crc32c [4], length [2, little endian], typ
 
 import json
 import pathlib
+import time
 
 BLOCK = 32 * 1024
 HEADER = 7
 
 
-def records(path: str | pathlib.Path) -> list:
+def records(path: str | pathlib.Path, wait_s: float = 60.0) -> list:
+    """The records of a finished run. wandb's service process writes the file after `run.finish()` returns (seen
+    once in CI: the log read back right after finish held no run record yet), so this waits up to `wait_s` for
+    the closing `exit` record."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        out = _parse(path)
+        if (out and out[-1].WhichOneof("record_type") == "exit") or time.monotonic() > deadline:
+            return out
+        time.sleep(0.2)
+
+
+def _parse(path: str | pathlib.Path) -> list:
     from wandb.proto import wandb_internal_pb2 as pb
 
     raw = pathlib.Path(path).read_bytes()
