@@ -81,23 +81,13 @@ def test_trained_checkpoint_is_evaluated(tmp_path, debug_checkpoint):
     assert all(0 < ep["steps"] <= 50 for ep in results["episodes"])
 
 
-def test_smolvla_checkpoints_train_and_are_evaluated(tmp_path):
-    """`train.py debug_smolvla` and `debug_smolvla_pointmap` train on the committed demos; eval.py (through the
-    serving Policy, which rebuilds SmolVLA from the checkpoint's assets) runs the pointmap one."""
-    import dataclasses
+def test_smolvla_pointmap_checkpoint_trains_and_is_evaluated(tmp_path):
+    """`train.py debug_smolvla_pointmap` trains on the committed demos; eval.py (through the serving Policy, which
+    rebuilds SmolVLA from the checkpoint's assets) runs its checkpoint. (`debug_smolvla`, RGB only, trains in
+    tests/models/test_smolvla.py, on the other worker.)"""
+    from tests.data.imported import train_two_steps
 
-    import configs
-    from pointmap_jax.training.train_loop import train
-
-    for name in ("debug_smolvla", "debug_smolvla_pointmap"):
-        base = configs.get_config(name)
-        config = dataclasses.replace(
-            base, exp_name="t", num_train_steps=2, data=dataclasses.replace(base.data, image_size=32),
-            checkpoint=dataclasses.replace(base.checkpoint, base_dir=str(tmp_path / "ckpt"), save_interval=2),
-            logging=dataclasses.replace(base.logging, save_camera_views=False),
-        )  # fmt: skip
-        records = train(config)
-        assert [r["step"] for r in records] == [1, 2] and all(np.isfinite(r["loss"]) for r in records)
+    config = train_two_steps(None, tmp_path, "t", name="debug_smolvla_pointmap", image_size=32)
     summary, results, _ = _run(tmp_path, "debug_smolvla_pointmap", "--checkpoint", str(config.run_dir / "2"))
     assert summary["num_tasks"] == 2 and len(results["episodes"]) == 4
     assert all(0 < ep["steps"] <= 50 for ep in results["episodes"])

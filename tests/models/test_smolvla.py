@@ -201,3 +201,12 @@ def test_vlm_freeze_is_lerobots_expert_only_fine_tuning():
     assert trainable("PointmapTower/head/kernel")  # the new tower trains
     with pytest.raises(ValueError, match="SmolVLA"):
         dataclasses.replace(configs.get_config("debug"), freeze="vlm").trainable()
+
+
+def test_debug_smolvla_trains_on_the_committed_demos(tmp_path):
+    """`train.py debug_smolvla` (tiny SmolVLA, RGB only) on data/kitchen_debug; the pointmap variant trains and
+    is evaluated in tests/eval/test_eval.py."""
+    from tests.data.imported import train_two_steps
+
+    config = train_two_steps(None, tmp_path, "t", name="debug_smolvla", image_size=32)
+    assert config.model.loss_action_dim == 7
