@@ -210,3 +210,20 @@ def test_debug_smolvla_trains_on_the_committed_demos(tmp_path):
 
     config = train_two_steps(None, tmp_path, "t", name="debug_smolvla", image_size=32)
     assert config.model.loss_action_dim == 7
+
+
+def test_safetensors_round_trip_keeps_bfloat16_and_metadata(tmp_path):
+    """smolvla_base stores its VLM and expert in bfloat16 (the tiny fixture is all float32)."""
+    import ml_dtypes
+
+    rng = np.random.default_rng(0)
+    tensors = {"a.weight": rng.normal(size=(3, 5)).astype(ml_dtypes.bfloat16), "b.bias": np.arange(4, dtype=np.int64),
+               "c": rng.normal(size=(2, 2, 2)).astype(np.float32)}  # fmt: skip
+    safetensors_io.save(tmp_path / "m.safetensors", tensors, {"format": "pt"})
+    back = safetensors_io.load(tmp_path / "m.safetensors")
+    assert sorted(back) == sorted(tensors)
+    for name, value in tensors.items():
+        assert back[name].dtype == value.dtype and back[name].shape == value.shape
+        np.testing.assert_array_equal(back[name].view(np.uint8), value.view(np.uint8))
+    header, start = safetensors_io.read_header(tmp_path / "m.safetensors")
+    assert header["a.weight"]["dtype"] == "BF16" and start % 8 == 0
