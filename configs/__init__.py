@@ -13,7 +13,7 @@ from pointmap_jax.models.gemma import GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig, decode_variant
-from pointmap_jax.models.smolvla import SmolVLAConfig, TextConfig
+from pointmap_jax.models.smolvla import SmolVLAConfig, TextConfig, expert_mlp_dim
 from pointmap_jax.training.config import (
     CheckpointConfig,
     CollectRecipe,
@@ -101,7 +101,7 @@ POINTMAP_EE = GeometryConfig("pointmap", frame="ee", fusion="add", init="rgb")
 # camera), for debug runs and tests; the full size is SmolVLAConfig() (smolvla_base, 450M parameters).
 TINY_SMOLVLA = SmolVLAConfig(
     vision=SiglipConfig(32, 2, 64, 4, patch_size=4, image_size=64, pixel_shuffle=4, head_bias=False),
-    text=TextConfig(64, 4, 128, 4, 2, 16), expert=TextConfig(48, 4, 256, 4, 2, 16), vocab_size=1024,
+    text=TextConfig(64, 4, 128, 4, 2, 16), expert=TextConfig(48, 4, expert_mlp_dim(48), 4, 2, 16), vocab_size=1024,
     max_state_dim=8, max_action_dim=8, loss_action_dim=7, chunk_size=10, tokenizer_max_length=24,
 )  # fmt: skip
 # The paper's SmolVLA runs: smolvla_base's dimensions, the kitchen's 7-D actions in the loss, bf16 compute,

@@ -3,8 +3,6 @@ write / rebuild a config into / from a checkpoint's assets. Both families share 
 `compute_loss(rng, obs, actions)` / `sample_actions(rng, obs, num_steps=, noise=)` methods and the geometry
 towers, so training, evaluation and serving take either."""
 
-import dataclasses
-
 from flax import nnx
 
 from pointmap_jax.models.geometry_encoders import GeometryConfig
@@ -33,12 +31,8 @@ def make_model(config: ModelConfig, *, rngs: nnx.Rngs) -> Model:
     return nnx.jit(lambda r: cls(config, rngs=r))(rngs)
 
 
-def smolvla_config_to_dict(config: SmolVLAConfig) -> dict:
-    return dataclasses.asdict(config)
-
-
 def smolvla_config_from_dict(data: dict, **overrides) -> SmolVLAConfig:
-    """The inverse of `smolvla_config_to_dict` (a checkpoint's assets); `overrides` replace fields."""
+    """A SmolVLAConfig from its `dataclasses.asdict` form (a checkpoint's assets); `overrides` replace fields."""
     fields = dict(data)
     fields["vision"] = SiglipConfig(**fields["vision"])
     fields["text"], fields["expert"] = TextConfig(**fields["text"]), TextConfig(**fields["expert"])

@@ -68,7 +68,7 @@ class SmolVLAConfig:
     vision: SiglipConfig = SiglipConfig(768, 12, 3072, 12, patch_size=16, image_size=512, pixel_shuffle=4,
                                         head_bias=False)  # fmt: skip
     text: TextConfig = TextConfig(960, 16, 2560, 15, 5, 64)
-    expert: TextConfig = TextConfig(720, 16, 2048, 15, 5, 64)
+    expert: TextConfig = TextConfig(720, 16, expert_mlp_dim(720), 15, 5, 64)  # 0.75 x 960 wide, MLP 2048
     vocab_size: int = 49_280
     self_attn_every_n_layers: int = 2
     max_state_dim: int = 32

@@ -39,11 +39,7 @@ def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict
             "discrete_state_input": config.model.discrete_state_input,
             "image_keys": list(config.model.image_keys),
             # pi0's dimensions are all in its parameter shapes; SmolVLA's heads and layer pattern are not
-            **(
-                {"smolvla": policies.smolvla_config_to_dict(config.model)}
-                if policies.kind(config.model) == "smolvla"
-                else {}
-            ),
+            **({"smolvla": dataclasses.asdict(config.model)} if policies.kind(config.model) == "smolvla" else {}),
         },
         "data": {
             "image_size": config.data.image_size,

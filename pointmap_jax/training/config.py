@@ -140,6 +140,8 @@ class TrainConfig:
         if self.freeze == "none":
             return lambda path: True
         if self.freeze == "lora":
+            if policies.kind(self.model) == "smolvla":
+                raise ValueError("freeze='lora' is openpi's LoRA rule for pi0 / pi0.5; SmolVLA uses 'vlm'.")
             frozen = self.model.freeze_filter()
             return lambda path: not frozen(path)
         if self.freeze == "vlm":

@@ -201,6 +201,8 @@ def test_vlm_freeze_is_lerobots_expert_only_fine_tuning():
     assert trainable("PointmapTower/head/kernel")  # the new tower trains
     with pytest.raises(ValueError, match="SmolVLA"):
         dataclasses.replace(configs.get_config("debug"), freeze="vlm").trainable()
+    with pytest.raises(ValueError, match="'vlm'"):
+        dataclasses.replace(configs.get_config("debug_smolvla"), freeze="lora").trainable()
 
 
 def test_debug_smolvla_trains_on_the_committed_demos(tmp_path):
