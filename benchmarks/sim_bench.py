@@ -23,9 +23,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5, help="control steps per timed call (lax.scan)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--family", default="kitchen", choices=("kitchen", "kitchen_objects"))
+    parser.add_argument("--tile-px", type=int, default=None, help="renderer tile side (default: the renderer's)")
+    parser.add_argument("--tiles-per-step", type=int, default=None)
+    parser.add_argument("--chunk", type=int, default=None, help="culled geoms tested at once")
+    parser.add_argument("--no-cull", action="store_true", help="test every ray against every geom")
     args = parser.parse_args()
     tasks = [t for t in sorted(TASKS) if TASKS[t].family == args.family]
-    env = make_env(tasks, camera_jitter="low", image_size=args.image_size)
+    options = {"tile_px": args.tile_px, "tiles_per_step": args.tiles_per_step, "chunk": args.chunk}
+    options = {k: v for k, v in options.items() if v is not None} | ({"cull": False} if args.no_cull else {})
+    env = make_env(tasks, camera_jitter="low", image_size=args.image_size, render_options=options)
     reset = jax.jit(jax.vmap(env.reset))
 
     @jax.jit
@@ -60,7 +66,8 @@ def main() -> None:
         )
         # Written after every batch size (each a new record holding the rows so far): compilation grows with
         # the batch, and a run cut off by a time limit keeps what it measured.
-        print(f"wrote {write_record('sim_bench', {'family': args.family, 'rows': rows, 'steps_per_call': args.steps})}")
+        payload = {"family": args.family, "rows": rows, "steps_per_call": args.steps, "render_options": options}
+        print(f"wrote {write_record('sim_bench', payload)}")
 
 
 if __name__ == "__main__":

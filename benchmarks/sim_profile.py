@@ -69,7 +69,7 @@ def main() -> None:
         def one_camera(s, a, c=c, fovy=rig.FOVY_DEG[cam]):
             s = env.pose_from_qpos(s)
             pos, rot, _ = env.camera_world_poses(s)
-            return render(env.scene, s.data.geom_xpos, s.data.geom_xmat, pos[c], rot[c], fovy, size, size, tile=2048)[1]
+            return render(env.scene, s.data.geom_xpos, s.data.geom_xmat, pos[c], rot[c], fovy, size, size)[1]
 
         stages[f"  render {cam}"] = (jax.jit(jax.vmap(one_camera)), 1)
     rows = []

@@ -110,6 +110,7 @@ class KitchenEnv:
     handles: dict
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
     anchors: np.ndarray  # [n_tasks, max_variants, 3] arm-mount world position per (task, variant)
+    render_options: tuple = ()  # (name, value) keyword pairs for `renderer.render` (tiling, culling)
 
     cameras = rig.CAMERAS
 
@@ -246,7 +247,17 @@ class KitchenEnv:
         rgba, geom_size = self.episode_rgba(state), self.model(state).geom_size
         rgb, depth, _ = jax.vmap(
             lambda p, r, f: render(
-                self.scene, d.geom_xpos, d.geom_xmat, p, r, f, size, size, tile=2048, rgba=rgba, geom_size=geom_size
+                self.scene,
+                d.geom_xpos,
+                d.geom_xmat,
+                p,
+                r,
+                f,
+                size,
+                size,
+                rgba=rgba,
+                geom_size=geom_size,
+                **dict(self.render_options),
             )
         )(pos, rot, fovy)
         depth = jnp.where(depth <= rig.MAX_DEPTH_M, depth, 0.0)
@@ -289,12 +300,14 @@ def make_env(
     layout: KitchenLayout | None = None,
     controller: ControllerConfig | None = None,
     panda: str = "primitive",
+    render_options: dict | None = None,
 ) -> KitchenEnv:
     """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
     `style`: "seen" palettes (training) or the two held-out "unseen" ones; `instances`: object instance split
     "A" (training sizes) or "B" (held-out sizes); `panda`: "primitive" (default, no asset files) or
     "menagerie" (Menagerie's `mjx_panda.xml` through the `mujoco-menagerie` package; set MENAGERIE_ROOT to a
-    local copy), rendered as convex hulls of its visual meshes."""
+    local copy), rendered as convex hulls of its visual meshes. `render_options`: keywords of
+    `renderer.render` (`tile_px`, `tiles_per_step`, `chunk`, `cull`): speed only, the images stay the same."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -322,5 +335,5 @@ def make_env(
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
         scene=RenderScene.from_model(model), handles=_handles(model, spec, instances),
         palettes=palette_rgba(model, spec),
-        anchors=anchors,
+        anchors=anchors, render_options=tuple(sorted((render_options or {}).items())),
     )  # fmt: skip

@@ -34,6 +34,7 @@ _SUPPORTED = {
     mujoco.mjtGeom.mjGEOM_MESH: "mesh",
 }
 MAX_MESH_PLANES = 24
+NEAR_M = 1e-3  # near plane (z-depth, m): nothing closer to the camera is drawn, as in OpenGL
 
 
 def hull_planes(vertices: np.ndarray, max_planes: int = MAX_MESH_PLANES) -> np.ndarray:
@@ -68,6 +69,9 @@ class RenderScene:
     # (type name, geom ids [n], sizes [n, 3]; for meshes hull half-spaces [n, P, 4], see `hull_planes`)
     groups: tuple[tuple[str, np.ndarray, np.ndarray], ...]
     rgba: np.ndarray  # [ngeom, 4]
+    mesh_bounds: (
+        np.ndarray
+    )  # [n_mesh, 6] per mesh geom: its vertices' bounding box, centre and half extents (geom frame, m)
     headlight_ambient: float
     headlight_diffuse: float
 
@@ -86,7 +90,7 @@ class RenderScene:
             raise ValueError(
                 f"renderer: visible geoms of unsupported types {names}; use primitives or meshes, or hide them."
             )
-        groups = []
+        groups, mesh_bounds = [], np.zeros((0, 6), np.float32)
         for gtype, name in _SUPPORTED.items():
             ids = np.flatnonzero(visible & (model.geom_type == gtype))
             if not ids.size:
@@ -94,15 +98,19 @@ class RenderScene:
             if name == "mesh":
                 # mesh_vert is in the mesh's frame, which the compiler made the geom's frame
                 adr, num = model.mesh_vertadr[model.geom_dataid[ids]], model.mesh_vertnum[model.geom_dataid[ids]]
-                params = np.stack(
-                    [hull_planes(model.mesh_vert[a : a + n], max_mesh_planes) for a, n in zip(adr, num, strict=True)]
-                )
+                verts = [model.mesh_vert[a : a + n] for a, n in zip(adr, num, strict=True)]
+                params = np.stack([hull_planes(v, max_mesh_planes) for v in verts])
+                # the traced set lies within the vertices' bounding box (`hull_planes`): bound that box
+                lo, hi = np.stack([v.min(0) for v in verts]), np.stack([v.max(0) for v in verts])
+                mesh_bounds = np.concatenate([(lo + hi) / 2, (hi - lo) / 2], 1)
+                mesh_bounds = mesh_bounds.astype(np.float32)
             else:
                 params = np.asarray(model.geom_size[ids], np.float32)
             groups.append((name, ids.astype(np.int32), params))
         return cls(
             groups=tuple(groups),
             rgba=rgba,
+            mesh_bounds=mesh_bounds,
             headlight_ambient=float(model.vis.headlight.ambient[0]),
             headlight_diffuse=float(model.vis.headlight.diffuse[0]),
         )
@@ -219,32 +227,116 @@ _INTERSECT = {
 
 
 def camera_rays(cam_pos, cam_rot, fovy_deg, height: int, width: int):
-    """World-frame ray origins [3] and directions [H*W, 3] with camera-frame z = -1 (so t is z-depth)."""
+    """World-frame ray origin [3] and directions [H, W, 3] with camera-frame z = -1 (so t is z-depth)."""
     f = (height / 2.0) / jnp.tan(jnp.deg2rad(fovy_deg) / 2.0)
     v, u = jnp.meshgrid(jnp.arange(height, dtype=jnp.float32), jnp.arange(width, dtype=jnp.float32), indexing="ij")
     dirs = jnp.stack([(u - (width - 1) / 2.0) / f, -(v - (height - 1) / 2.0) / f, -jnp.ones_like(u)], -1)
-    return cam_pos, dirs.reshape(-1, 3) @ cam_rot.T
+    return cam_pos, dirs @ cam_rot.T
 
 
-def _trace(scene: RenderScene, geom_xpos, geom_xmat, origin, dirs, geom_size=None):
-    """dirs [N, 3] -> (t [N], geom id [N], world normal [N, 3])."""
-    best_t = jnp.full(dirs.shape[:1], _INF)
-    best_id = jnp.full(dirs.shape[:1], -1, jnp.int32)
-    best_n = jnp.zeros_like(dirs)
-    for name, ids, sizes in scene.groups:
-        sizes = sizes if geom_size is None or name == "mesh" else geom_size[ids]
-        pos, rot = geom_xpos[ids], geom_xmat[ids]  # [n, 3], [n, 3, 3]
-        o_local = jnp.einsum("nji,nj->ni", rot, origin[None] - pos)  # R^T (o - p)
-        d_local = jnp.einsum("nji,rj->rni", rot, dirs)  # [N, n, 3]
-        t, n_local = jax.vmap(_INTERSECT[name], in_axes=(0, 1, 0), out_axes=1)(o_local, d_local, jnp.asarray(sizes))
-        k = jnp.argmin(t, axis=1)
-        t_k = jnp.take_along_axis(t, k[:, None], 1)[:, 0]
-        n_k = jnp.einsum("rij,rj->ri", rot[k], jnp.take_along_axis(n_local, k[:, None, None], 1)[:, 0])
-        closer = t_k < best_t
-        best_t = jnp.where(closer, t_k, best_t)
-        best_id = jnp.where(closer, jnp.asarray(ids)[k], best_id)
-        best_n = jnp.where(closer[:, None], n_k, best_n)
-    return best_t, best_id, best_n
+def _local_boxes(scene: RenderScene, name: str, params):
+    """Boxes in each geom's frame that contain what the ray caster traces of it: centres [n, 3] and half
+    extents [n, 3] (m); infinite planes get inf extents."""
+    if name == "mesh":
+        return jnp.asarray(scene.mesh_bounds[:, :3]), jnp.asarray(scene.mesh_bounds[:, 3:])
+    s = params
+    half = {
+        "plane": lambda: jnp.where(s[:, :1] <= 0, _INF, s.at[:, 2].set(0.0)),
+        "sphere": lambda: jnp.repeat(s[:, :1], 3, 1),
+        "ellipsoid": lambda: s,
+        "box": lambda: s,
+        "cylinder": lambda: jnp.stack([s[:, 0], s[:, 0], s[:, 1]], 1),
+        "capsule": lambda: jnp.stack([s[:, 0], s[:, 0], s[:, 1] + s[:, 0]], 1),
+    }[name]()
+    return jnp.zeros_like(half), half
+
+
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float32)
+_EDGES = np.array([(i, i | bit) for bit in (1, 2, 4) for i in range(8) if not i & bit])  # [12, 2] corner pairs
+
+
+def _tile_candidates(centre, half, pos, rot, cam_pos, cam_rot, focal, height, width, tile_px, near):
+    """[rows * cols, n] whether each geom (a box centre / half extents [n, 3] in its frame at pos [n, 3], rot
+    [n, 3, 3]) can cover a pixel centre of each tile at z-depth beyond `near`. The part of a convex geom
+    beyond the near plane lies in its box clipped there, whose projection is the convex hull of the projected
+    corners and edge crossings beyond it, so inside their bounding rectangle (grown by half a pixel). Never
+    drops a geom that a ray of the tile hits; a geom with infinite extent is a candidate everywhere."""
+    finite = jnp.all(jnp.isfinite(half), -1)
+    corners = centre[:, None] + jnp.where(finite[:, None], half, 0.0)[:, None] * _CORNERS  # [n, 8, 3]
+    cam = (pos[:, None] + jnp.einsum("nij,nkj->nki", rot, corners) - cam_pos) @ cam_rot  # MuJoCo camera frame
+    depth = -cam[..., 2]
+    a, b = cam[:, _EDGES[:, 0]], cam[:, _EDGES[:, 1]]  # [n, 12, 3]
+    da, db = depth[:, _EDGES[:, 0]], depth[:, _EDGES[:, 1]]
+    crosses = (da - near) * (db - near) < 0
+    w = (near - da) / jnp.where(crosses, db - da, 1.0)
+    points = jnp.concatenate([cam, a + w[..., None] * (b - a)], 1)  # [n, 20, 3]
+    valid = jnp.concatenate([depth >= near, crosses], 1)
+    z = jnp.maximum(jnp.concatenate([depth, jnp.full_like(da, near)], 1), near)
+    u = (width - 1) / 2.0 + focal * points[..., 0] / z  # column coordinate of the pixel grid
+    v = (height - 1) / 2.0 - focal * points[..., 1] / z  # row coordinate
+    margin = 0.5
+    u_lo, u_hi = jnp.min(jnp.where(valid, u, _INF), -1) - margin, jnp.max(jnp.where(valid, u, -_INF), -1) + margin
+    v_lo, v_hi = jnp.min(jnp.where(valid, v, _INF), -1) - margin, jnp.max(jnp.where(valid, v, -_INF), -1) + margin
+    rows, cols = -(-height // tile_px), -(-width // tile_px)
+    r0 = (jnp.arange(rows) * tile_px).astype(jnp.float32)
+    c0 = (jnp.arange(cols) * tile_px).astype(jnp.float32)
+    in_rows = (v_hi[None] >= r0[:, None]) & (v_lo[None] <= r0[:, None] + tile_px - 1)  # [rows, n]
+    in_cols = (u_hi[None] >= c0[:, None]) & (u_lo[None] <= c0[:, None] + tile_px - 1)  # [cols, n]
+    overlap = in_rows[:, None] & in_cols[None]  # [rows, cols, n]
+    return (overlap | ~finite).reshape(rows * cols, -1)
+
+
+def _nearest(name, params, pos, rot, origin, dirs, near, valid=None):
+    """Nearest hit beyond z-depth `near` of rays dirs [N, 3] (camera z = -1, so t is z-depth) among geoms of
+    one type (pos [n, 3], rot [n, 3, 3], params [n, ...]): (t [N], index k into the n geoms [N], world normal
+    [N, 3]). `valid` [n] masks geoms out."""
+    o_local = jnp.einsum("nji,nj->ni", rot, origin[None] - pos)  # R^T (o - p)
+    d_local = jnp.einsum("nji,rj->rni", rot, dirs)  # [N, n, 3]
+    t, n_local = jax.vmap(_INTERSECT[name], in_axes=(0, 1, 0), out_axes=1)(o_local, d_local, params)
+    keep = t > near
+    t = jnp.where(keep if valid is None else keep & valid[None], t, _INF)
+    k = jnp.argmin(t, axis=1)
+    t_k = jnp.take_along_axis(t, k[:, None], 1)[:, 0]
+    n_k = jnp.einsum("rij,rj->ri", rot[k], jnp.take_along_axis(n_local, k[:, None, None], 1)[:, 0])
+    return t_k, k, n_k
+
+
+def _trace_tile(groups, origin, dirs, candidates, chunk: int, near: float):
+    """The nearest hit of one tile's rays dirs [N, 3] over all groups -> (t [N], geom id [N], normal [N, 3]).
+
+    `groups`: (name, ids, params, pos, rot) per group; `candidates`: per group, None (test every geom) or a [n]
+    mask of the geoms that may cover one of the tile's pixels. Candidates are tested `chunk` at a time, in
+    geom order, until none is left, so the result is the one of testing every geom (same ties, same ids)."""
+    best = (jnp.full(dirs.shape[:1], _INF), jnp.full(dirs.shape[:1], -1, jnp.int32), jnp.zeros_like(dirs))
+
+    def keep_closer(best, t, gid, normal):
+        closer = t < best[0]
+        return (
+            jnp.where(closer, t, best[0]),
+            jnp.where(closer, gid, best[1]),
+            jnp.where(closer[:, None], normal, best[2]),
+        )
+
+    for (name, ids, params, pos, rot), mask in zip(groups, candidates, strict=True):
+        ids = jnp.asarray(ids)
+        if mask is None:
+            t, k, normal = _nearest(name, params, pos, rot, origin, dirs, near)
+            best = keep_closer(best, t, ids[k], normal)
+            continue
+        n = ids.shape[0]
+        count = jnp.sum(mask)
+        order = jnp.argsort(~mask, stable=True)  # candidates first, each part in geom order
+        order = jnp.pad(order, (0, (-n) % chunk))
+
+        def body(carry, ids=ids, name=name, params=params, pos=pos, rot=rot, order=order, count=count):
+            start, best = carry
+            sel = jax.lax.dynamic_slice(order, (start,), (chunk,))
+            valid = start + jnp.arange(chunk) < count
+            t, k, normal = _nearest(name, params[sel], pos[sel], rot[sel], origin, dirs, near, valid)
+            return start + chunk, keep_closer(best, t, ids[sel][k], normal)
+
+        best = jax.lax.while_loop(lambda carry, count=count: carry[0] < count, body, (jnp.int32(0), best))[1]
+    return best
 
 
 def render(
@@ -257,7 +349,11 @@ def render(
     height: int,
     width: int,
     *,
-    tile: int = 4096,
+    tile_px: int = 8,
+    tiles_per_step: int = 16,
+    chunk: int = 4,
+    cull: bool = True,
+    near: float = NEAR_M,
     rgba: jax.Array | None = None,
     geom_size: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -267,17 +363,53 @@ def render(
     [3, 3] (MuJoCo camera axes in the world); `rgba` [ngeom, 4] and `geom_size` [ngeom, 3] override the
     model's colours and sizes (per-episode palettes and object sizes; visibility, geom types and mesh shapes
     stay the compiled scene's). Vmap over envs and cameras for batches.
+
+    Pixels are traced in square tiles of `tile_px`, `tiles_per_step` tiles at a time (`lax.map`, bounding
+    memory). With `cull`, each type group of more than `chunk` geoms is culled per tile: only geoms whose
+    bounding box, clipped at the `near` plane, projects onto the tile are tested, `chunk` at a time. The image
+    is the same as without culling (tests), only cheaper.
     """
     geom_xpos = jnp.asarray(geom_xpos, jnp.float32)
     geom_xmat = jnp.asarray(geom_xmat, jnp.float32).reshape(-1, 3, 3)
     cam_pos, cam_rot = jnp.asarray(cam_pos, jnp.float32), jnp.asarray(cam_rot, jnp.float32)
-    origin, dirs = camera_rays(cam_pos, cam_rot, fovy_deg, height, width)
-    n = dirs.shape[0]
-    pad = (-n) % tile
-    tiles = jnp.pad(dirs, ((0, pad), (0, 0))).reshape(-1, tile, 3)
+    origin, grid = camera_rays(cam_pos, cam_rot, fovy_deg, height, width)
+    # [tiles, tile_px^2, 3]: the image padded to whole tiles (the padding rays are traced, then cropped)
+    rows, cols = -(-height // tile_px), -(-width // tile_px)
+    grid = jnp.pad(grid, ((0, rows * tile_px - height), (0, cols * tile_px - width), (0, 0)), mode="edge")
+    dirs = grid.reshape(rows, tile_px, cols, tile_px, 3).transpose(0, 2, 1, 3, 4).reshape(rows * cols, -1, 3)
     sizes = None if geom_size is None else jnp.asarray(geom_size, jnp.float32)
-    t, ids, normals = jax.lax.map(lambda d: _trace(scene, geom_xpos, geom_xmat, origin, d, sizes), tiles)
-    t, ids, normals = t.reshape(-1)[:n], ids.reshape(-1)[:n], normals.reshape(-1, 3)[:n]
+    focal = (height / 2.0) / jnp.tan(jnp.deg2rad(fovy_deg) / 2.0)
+    groups, culled = [], []
+    for name, ids, params in scene.groups:
+        params = jnp.asarray(params if sizes is None or name == "mesh" else sizes[ids])
+        pos, rot = geom_xpos[ids], geom_xmat[ids]
+        groups.append((name, ids, params, pos, rot))
+        if cull and len(ids) > chunk:
+            centre, half = _local_boxes(scene, name, params)
+            culled.append(
+                _tile_candidates(centre, half, pos, rot, cam_pos, cam_rot, focal, height, width, tile_px, near)
+            )
+        else:
+            culled.append(None)
+    live = [i for i, m in enumerate(culled) if m is not None]
+
+    def trace(xs):
+        tile_dirs, masks = xs
+        candidates = [None] * len(groups)
+        for i, m in zip(live, masks, strict=True):
+            candidates[i] = m
+        return _trace_tile(groups, origin, tile_dirs, candidates, chunk, near)
+
+    t, ids, normals = jax.lax.map(trace, (dirs, [culled[i] for i in live]), batch_size=tiles_per_step)
+
+    def untile(x):  # [tiles, tile_px^2, ...] -> [H * W, ...] in row-major pixel order
+        x = x.reshape(rows, cols, tile_px, tile_px, *x.shape[2:]).swapaxes(1, 2)
+        return x.reshape(rows * tile_px, cols * tile_px, *x.shape[4:])[:height, :width].reshape(
+            height * width, *x.shape[4:]
+        )
+
+    t, ids, normals = untile(t), untile(ids), untile(normals)
+    dirs = grid[:height, :width].reshape(-1, 3)
     hit = jnp.isfinite(t)
     depth = jnp.where(hit, t, 0.0).reshape(height, width)
     # Lambertian shading under the headlight (a light at the camera): ambient + diffuse * |cos|.

@@ -308,6 +308,63 @@ def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
 
 
+def _mujoco_view(env, state, cam_pos, cam_rot, fovy):
+    """MuJoCo's OpenGL depth and geom ids of `state` from a world camera at (cam_pos [3], cam_rot [3, 3] MuJoCo
+    axes): the episode's model (`env.to_mujoco`) with one more camera, which shifts no geom id."""
+    ref_model, ref_data = env.to_mujoco(state)
+    model = mujoco.MjModel.from_xml_string(env.spec.xml.replace("<worldbody>", '<worldbody><camera name="probe"/>', 1))
+    for field in ("body_pos", "geom_size", "geom_rgba"):
+        getattr(model, field)[:] = getattr(ref_model, field)
+    cam = model.camera("probe").id
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(cam_rot, np.float64).reshape(9))
+    model.cam_pos[cam], model.cam_quat[cam], model.cam_fovy[cam] = cam_pos, quat, fovy
+    data = mujoco.MjData(model)
+    data.qpos[:] = ref_data.qpos
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(data.cam_xmat[cam].reshape(3, 3), cam_rot, atol=1e-6)  # placed as asked
+    renderer = mujoco.Renderer(model, SIZE, SIZE)
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, "probe")
+    depth = renderer.render().copy()
+    renderer.disable_depth_rendering()
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, "probe")
+    seg = renderer.render().copy()
+    renderer.close()
+    return depth, np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+
+
+@pytest.mark.parametrize("pose", ["high_jitter", "unseen"])
+def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose):
+    """agentview_left at a `high`-jitter draw and at the held-out `unseen` placement: the ray caster, which
+    culls geoms per pixel tile, draws the same image as testing every ray against every geom (same geom ids,
+    depth to 0.1 mm), and both match MuJoCo's OpenGL renderer from that camera."""
+    reset = fns[0]
+    state = reset(jax.random.key(5), env.tasks.index("OpenSingleDoor"))
+    if pose == "unseen":
+        mount_from_cam = np.asarray(rig.unseen_pose("agentview_left"), np.float64)
+    else:
+        mount_from_cam = np.asarray(rig.sample_third_person_poses(jax.random.key(7), "high")["agentview_left"])
+    fovy = rig.FOVY_DEG["agentview_left"]
+    _, data = env.to_mujoco(state)
+    base = np.eye(4)
+    base[:3, :3], base[:3, 3] = data.xmat[env.arm.base_body].reshape(3, 3), data.xpos[env.arm.base_body]
+    world_from_cam = base @ mount_from_cam
+    cam_pos, cam_rot = world_from_cam[:3, 3], world_from_cam[:3, :3]
+    ref_depth, ref_ids = _mujoco_view(env, state, cam_pos, cam_rot, fovy)
+    draw = jax.jit(render, static_argnums=(0, 6, 7), static_argnames="cull")
+    args = (env.scene, data.geom_xpos, data.geom_xmat, cam_pos, cam_rot, fovy, SIZE, SIZE)
+    _, depth, ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size))
+    _, every_depth, every_ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size, cull=False))
+    np.testing.assert_array_equal(ids, every_ids)
+    np.testing.assert_allclose(depth, every_depth, atol=1e-4)
+    assert (ids == ref_ids).mean() >= 0.98 and len(np.unique(ids[ids >= 0])) >= 5
+    both = (ids >= 0) & (ids == ref_ids)
+    err = np.abs(depth - ref_depth)[both]
+    assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
 def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
     """The top-down grasp of the pick-and-place experts holds a box, a sphere and a capsule: closed on the object
     at rest, the fingers stop at its width (no deep pad penetration), and after the lift the object has risen

@@ -46,7 +46,7 @@ def test_menagerie_kitchen_uses_menagerie_meshes(env):
 def test_menagerie_silhouette_against_mujoco_renderer(env):
     """A view of the arm from the side against MuJoCo's renderer of the true meshes: the hulls cover every
     arm pixel MuJoCo draws (a hull contains its mesh), overlap it with IoU >= 0.75 (24 planes per mesh), and the
-    kitchen around the arm agrees pixel for pixel."""
+    kitchen around the arm agrees pixel for pixel. Culling the 56 hulls per tile changes no pixel."""
     state = jax.jit(env.reset)(jax.random.key(0))
     model, data = env.to_mujoco(state)
     # Re-aim the wrist camera (a hand-mounted MJCF camera both renderers place) to look at the arm from 1.2 m.
@@ -68,9 +68,11 @@ def test_menagerie_silhouette_against_mujoco_renderer(env):
     seg = renderer.render().copy()
     renderer.close()
     ref = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
-    _, _, ids = render(env.scene, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam],
-                       data.cam_xmat[cam].reshape(3, 3), 60.0, VIEW, VIEW)  # fmt: skip
+    view = (env.scene, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam].reshape(3, 3), 60.0)
+    _, _, ids = render(*view, VIEW, VIEW)
     ids = np.asarray(ids)
+    # the hulls are culled per pixel tile like the primitives: the same ids as testing every mesh
+    np.testing.assert_array_equal(ids, np.asarray(render(*view, VIEW, VIEW, cull=False)[2]))
     robot = _robot_geoms(model)
     ref_arm, arm = (ref >= 0) & robot[np.maximum(ref, 0)], (ids >= 0) & robot[np.maximum(ids, 0)]
     assert ref_arm.sum() > 300  # the arm fills a good part of the view
