@@ -8,8 +8,8 @@ controller at 20 Hz and three 128 x 128 RGB-D cameras (agentview, sideview, robo
 OpenGL renderer through EGL), random actions, one environment per process, timed with 1 and with one process
 per core running side by side. Our kitchen: every fixture task of the full kitchen mixed in the batch, `low`
 camera jitter, one control step (IK + 25 MJX substeps) then an observation of its 3 cameras at 128 x 128
-(RGB + depth), jitted and vmapped over the batch (median of repeated calls after warm-up,
-block_until_ready). The record holds both and their ratio.
+(RGB + depth, the renderer culling geoms per tile), jitted and vmapped over the batch (median of repeated
+calls after warm-up, block_until_ready). The record holds both and their ratio.
 """
 
 import argparse
@@ -110,7 +110,8 @@ def run_kitchen(batch: int, size: int, repeats: int) -> dict:
     from pointmap_jax.sim.env import make_env
     from pointmap_jax.sim.tasks import TASKS
 
-    env = make_env([t for t in sorted(TASKS) if TASKS[t].family == "kitchen"], camera_jitter="low", image_size=size)
+    tasks = [t for t in sorted(TASKS) if TASKS[t].family == "kitchen"]
+    env = make_env(tasks, camera_jitter="low", image_size=size, render_options={"cull": True})
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
     actions = 0.3 * jax.random.normal(jax.random.key(1), (batch, 7))
     step = jax.jit(jax.vmap(env.step))

@@ -26,11 +26,11 @@ def main() -> None:
     parser.add_argument("--tile-px", type=int, default=None, help="renderer tile side (default: the renderer's)")
     parser.add_argument("--tiles-per-step", type=int, default=None)
     parser.add_argument("--chunk", type=int, default=None, help="culled geoms tested at once")
-    parser.add_argument("--no-cull", action="store_true", help="test every ray against every geom")
+    parser.add_argument("--cull", action="store_true", help="cull geoms per pixel tile (renderer.render's cull)")
     args = parser.parse_args()
     tasks = [t for t in sorted(TASKS) if TASKS[t].family == args.family]
     options = {"tile_px": args.tile_px, "tiles_per_step": args.tiles_per_step, "chunk": args.chunk}
-    options = {k: v for k, v in options.items() if v is not None} | ({"cull": False} if args.no_cull else {})
+    options = {k: v for k, v in options.items() if v is not None} | ({"cull": True} if args.cull else {})
     env = make_env(tasks, camera_jitter="low", image_size=args.image_size, render_options=options)
     reset = jax.jit(jax.vmap(env.reset))
 

@@ -34,7 +34,7 @@ from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action, missing_experts
-from pointmap_jax.sim.rerender import jittered_poses, render_episode
+from pointmap_jax.sim.rerender import family_env, jittered_poses, render_episode
 from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
@@ -78,7 +78,15 @@ def _scene(env: KitchenEnv, state, i: int) -> dict:
 
 def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
     episode = {
-        "observation": render_episode(env, scene, qpos, qvel, camera_poses),
+        # rendered by the program that re-renders stored episodes (`rerender.family_env`'s), so a stored frame
+        # and its re-render are the same computation, bit for bit
+        "observation": render_episode(
+            family_env(scene["family"], scene["image_size"], scene["style"], scene["instances"]),
+            scene,
+            qpos,
+            qvel,
+            camera_poses,
+        ),
         "action": actions.astype(np.float32),
         "language_instruction": env.instruction(env.tasks.index(scene["task"]), scene["variant"]),
         "sim": {"qpos": qpos.astype(np.float32), "qvel": qvel.astype(np.float32)},

@@ -352,7 +352,7 @@ def render(
     tile_px: int = 8,
     tiles_per_step: int = 16,
     chunk: int = 4,
-    cull: bool = True,
+    cull: bool = False,
     near: float = NEAR_M,
     rgba: jax.Array | None = None,
     geom_size: jax.Array | None = None,
@@ -366,8 +366,10 @@ def render(
 
     Pixels are traced in square tiles of `tile_px`, `tiles_per_step` tiles at a time (`lax.map`, bounding
     memory). With `cull`, each type group of more than `chunk` geoms is culled per tile: only geoms whose
-    bounding box, clipped at the `near` plane, projects onto the tile are tested, `chunk` at a time. The image
-    is the same as without culling (tests), only cheaper.
+    bounding box, clipped at the `near` plane, projects onto the tile are tested, `chunk` at a time. Geom ids
+    and depth are those of testing every geom (tests); the shading of a few edge pixels can differ by rounding,
+    so culling stays opt-in until the committed demo set, whose frames must re-render bit for bit, is
+    re-rendered with it.
     """
     geom_xpos = jnp.asarray(geom_xpos, jnp.float32)
     geom_xmat = jnp.asarray(geom_xmat, jnp.float32).reshape(-1, 3, 3)

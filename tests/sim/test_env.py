@@ -355,7 +355,7 @@ def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose
     ref_depth, ref_ids = _mujoco_view(env, state, cam_pos, cam_rot, fovy)
     draw = jax.jit(render, static_argnums=(0, 6, 7), static_argnames="cull")
     args = (env.scene, data.geom_xpos, data.geom_xmat, cam_pos, cam_rot, fovy, SIZE, SIZE)
-    _, depth, ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size))
+    _, depth, ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size, cull=True))
     _, every_depth, every_ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size, cull=False))
     np.testing.assert_array_equal(ids, every_ids)
     np.testing.assert_allclose(depth, every_depth, atol=1e-4)

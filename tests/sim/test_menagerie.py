@@ -71,8 +71,8 @@ def test_menagerie_silhouette_against_mujoco_renderer(env):
     view = (env.scene, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam].reshape(3, 3), 60.0)
     _, _, ids = render(*view, VIEW, VIEW)
     ids = np.asarray(ids)
-    # the hulls are culled per pixel tile like the primitives: the same ids as testing every mesh
-    np.testing.assert_array_equal(ids, np.asarray(render(*view, VIEW, VIEW, cull=False)[2]))
+    # the hulls culled per pixel tile like the primitives: the same ids as testing every mesh
+    np.testing.assert_array_equal(ids, np.asarray(render(*view, VIEW, VIEW, cull=True)[2]))
     robot = _robot_geoms(model)
     ref_arm, arm = (ref >= 0) & robot[np.maximum(ref, 0)], (ids >= 0) & robot[np.maximum(ids, 0)]
     assert ref_arm.sum() > 300  # the arm fills a good part of the view
