@@ -64,13 +64,19 @@ class Waypoints:
     speed: jax.Array  # [K] fraction of the action's full step (slow pushes keep contacts from tunnelling)
     tol: jax.Array  # [K] m
     budget: jax.Array  # [K] control steps before moving on regardless
+    latch: jax.Array  # [K] bool: on entering this waypoint, freeze the list as computed then (see expert_action)
 
 
-def waypoints(*points: tuple, pitch: float = 0.0) -> Waypoints:
-    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` tilts the fingers from down (0) to +x (1)."""
+MAX_WAYPOINTS = 24  # every task's list is padded to this length (an expert's frozen copy has a fixed shape)
+
+
+def waypoints(*points: tuple, pitch: float = 0.0, latch: tuple[int, ...] = ()) -> Waypoints:
+    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` tilts the fingers from down (0) to +x (1);
+    `latch`: indices of the waypoints on entering which the list is frozen."""
     points = [p if len(p) == 6 else (*p, 1.0) for p in points]
     pos, grip, yaw, tol, budget, speed = zip(*points, strict=True)
     return Waypoints(
+        latch=jnp.asarray([i in latch for i in range(len(pos))]),
         pitch=jnp.full(len(pos), float(pitch), jnp.float32),
         speed=jnp.asarray(speed, jnp.float32),
         pos=jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]),
@@ -459,9 +465,14 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
         *[(p, CLOSE, yaw, 0.02, 60, CARRY_SPEED) for p in carry],
         (dest, CLOSE, yaw, 0.008, 50, 0.3),
         (dest, OPEN, yaw, 0.0, 10),
-        (dest - 0.10 * approach, OPEN, yaw, 0.02, 30),
+        (dest - 0.10 * approach, OPEN, yaw, 0.02, 30, 0.3),  # slowly: fast pads dragged the object out
         (dest + _v(*retreat), OPEN, yaw, 0.02, 40),
         pitch=pitch,
+        # Frozen on the descent (a pad that nudges the object must not send the hand after it, off the counter)
+        # and again on closing: from then on the object moves with the hand, and targets computed from its
+        # pose each step would chase themselves (a held object's yaw offset turned the hand round and round; its
+        # y offset walked the carry out past the cabinet's side wall).
+        latch=(1, 2),
     )
 
 
@@ -562,8 +573,11 @@ def expert_waypoints(env, state) -> Waypoints:
         return waypoints((ee, OPEN, 0.0, 1.0, 1))
 
     fns = [EXPERTS.get(t, hold) for t in env.tasks]
-    sizes = [jax.eval_shape(lambda f=f: f(h, d, v)).pos.shape[0] for f in fns]
-    width = max(sizes)
+    sizes = {t: jax.eval_shape(lambda f=f: f(h, d, v)).pos.shape[0] for t, f in zip(env.tasks, fns, strict=True)}
+    too_long = {t: k for t, k in sizes.items() if k > MAX_WAYPOINTS}
+    if too_long:
+        raise ValueError(f"experts {too_long} have more than MAX_WAYPOINTS = {MAX_WAYPOINTS} waypoints; raise it.")
+    width = MAX_WAYPOINTS
 
     def padded(f):
         def run(h, data, variant):
@@ -583,16 +597,24 @@ def expert_waypoints(env, state) -> Waypoints:
 class ExpertState:
     phase: jax.Array  # int32 active waypoint
     timer: jax.Array  # int32 steps spent on it
+    frozen: Waypoints  # [MAX_WAYPOINTS] the list as it was when the last latching waypoint was entered
+    is_frozen: jax.Array  # bool: follow `frozen` instead of the list recomputed from the state
 
     @classmethod
     def init(cls) -> "ExpertState":
-        return cls(phase=jnp.zeros((), jnp.int32), timer=jnp.zeros((), jnp.int32))
+        zeros = lambda *shape, dtype=jnp.float32: jnp.zeros((MAX_WAYPOINTS, *shape), dtype)
+        frozen = Waypoints(pos=zeros(3), grip=zeros(), yaw=zeros(), pitch=zeros(), speed=zeros(), tol=zeros(),
+                           budget=zeros(dtype=jnp.int32), latch=zeros(dtype=bool))  # fmt: skip
+        return cls(phase=jnp.zeros((), jnp.int32), timer=jnp.zeros((), jnp.int32), frozen=frozen,
+                   is_frozen=jnp.zeros((), bool))  # fmt: skip
 
 
 def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertState]:
     """One 7-D action towards the active waypoint; advances the phase on arrival or when its budget runs out.
-    Waypoints are recomputed from the state every step (e.g. a handle that moves with its door)."""
-    w = expert_waypoints(env, state)
+    Waypoints are recomputed from the state every step (e.g. a handle that moves with its door) until a
+    waypoint marked `latch` is entered: from then on the list computed at that step is followed."""
+    live = expert_waypoints(env, state)
+    w = jax.tree.map(lambda f, x: jnp.where(expert.is_frozen, f, x), expert.frozen, live)
     k = jnp.minimum(expert.phase, w.pos.shape[0] - 1)
     d = state.data
     h = env.handles
@@ -608,8 +630,12 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     ])  # fmt: skip
     arrived = (jnp.linalg.norm(error) < w.tol[k]) & (jnp.linalg.norm(rot_error) < 0.1)
     advance = arrived | (expert.timer >= w.budget[k])
+    phase = jnp.where(advance, jnp.minimum(expert.phase + 1, w.pos.shape[0]), expert.phase)
+    latching = advance & live.latch[jnp.minimum(phase, w.pos.shape[0] - 1)] & (phase < w.pos.shape[0])
     nxt = ExpertState(
-        phase=jnp.where(advance, jnp.minimum(expert.phase + 1, w.pos.shape[0]), expert.phase),
+        phase=phase,
         timer=jnp.where(advance, 0, expert.timer + 1),
+        frozen=jax.tree.map(lambda x, f: jnp.where(latching, x, f), live, expert.frozen),
+        is_frozen=expert.is_frozen | latching,
     )
     return action, nxt
