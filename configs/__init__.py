@@ -167,6 +167,14 @@ def debug() -> TrainConfig:
     )
 
 
+def _with_ee_pointmap(base: TrainConfig, name: str) -> TrainConfig:
+    """`base` with the EE-frame pointmap tower and geometry-consistent on-device augmentation."""
+    return dataclasses.replace(
+        base, name=name, model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
+        data=dataclasses.replace(base.data, augment=True),
+    )  # fmt: skip
+
+
 @register
 def debug_pointmap() -> TrainConfig:
     """`debug` with the EE-frame pointmap tower (init from the RGB tower, element-wise add) and on-device
@@ -174,11 +182,7 @@ def debug_pointmap() -> TrainConfig:
 
     Command: `python train.py debug_pointmap --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1.5 min.
     """
-    base = debug()
-    return dataclasses.replace(
-        base, name="debug_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
-        data=dataclasses.replace(base.data, augment=True),
-    )  # fmt: skip
+    return _with_ee_pointmap(debug(), "debug_pointmap")
 
 
 @register
@@ -197,11 +201,7 @@ def debug_smolvla_pointmap() -> TrainConfig:
 
     Command: `python train.py debug_smolvla_pointmap --exp-name smoke`. Hardware: 2-core CPU. Expected: ~1.5 min.
     """
-    base = debug_smolvla()
-    return dataclasses.replace(
-        base, name="debug_smolvla_pointmap", model=dataclasses.replace(base.model, geometry=POINTMAP_EE),
-        data=dataclasses.replace(base.data, augment=True),
-    )  # fmt: skip
+    return _with_ee_pointmap(debug_smolvla(), "debug_smolvla_pointmap")
 
 
 @register

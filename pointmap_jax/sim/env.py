@@ -307,7 +307,8 @@ def make_env(
     "A" (training sizes) or "B" (held-out sizes); `panda`: "primitive" (default, no asset files) or
     "menagerie" (Menagerie's `mjx_panda.xml` through the `mujoco-menagerie` package; set MENAGERIE_ROOT to a
     local copy), rendered as convex hulls of its visual meshes. `render_options`: keywords of
-    `renderer.render` (`tile_px`, `tiles_per_step`, `chunk`, `cull`): speed only, the images stay the same."""
+    `renderer.render` (`tile_px`, `tiles_per_step`, `chunk`, `cull`): speed; geom ids and depth stay the same,
+    with `cull` a few edge pixels' shading can differ by rounding."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]

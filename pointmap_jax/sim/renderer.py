@@ -5,8 +5,9 @@ render) exactly, and meshes as convex half-space sets: each mesh is traced as it
 convex mesh, the hull of a non-convex one such as Menagerie's Panda visuals), reduced to at most
 `max_mesh_planes` face planes (its largest faces plus its bounding box, so the set stays bounded and contains
 the mesh). Geoms are grouped by type once per compiled model (`RenderScene.from_model`), so every ray is
-tested only against the formula of each geom's own type; pixels are traced in tiles (`lax.map`) to bound
-memory, and any leading batch/camera axes are vmapped. It renders arbitrary camera poses of a given state
+tested only against the formula of each geom's own type; pixels are traced in square tiles (`lax.map`) to
+bound memory, optionally testing per tile only the geoms that project onto it (`cull`), and any leading
+batch/camera axes are vmapped. It renders arbitrary camera poses of a given state
 (viewpoint augmentation) and matches MuJoCo's own OpenGL renderer on depth and segmentation (tests).
 
 Camera convention: MuJoCo's (looks along -z, +y up; `cam_xmat` columns are the camera axes in the world),
@@ -69,9 +70,7 @@ class RenderScene:
     # (type name, geom ids [n], sizes [n, 3]; for meshes hull half-spaces [n, P, 4], see `hull_planes`)
     groups: tuple[tuple[str, np.ndarray, np.ndarray], ...]
     rgba: np.ndarray  # [ngeom, 4]
-    mesh_bounds: (
-        np.ndarray
-    )  # [n_mesh, 6] per mesh geom: its vertices' bounding box, centre and half extents (geom frame, m)
+    mesh_bounds: np.ndarray  # [n_mesh, 6] vertex bounding box per mesh geom: centre, half extents (geom frame, m)
     headlight_ambient: float
     headlight_diffuse: float
 
@@ -226,9 +225,14 @@ _INTERSECT = {
 }  # fmt: skip
 
 
+def _focal(fovy_deg, height: int):
+    """Focal length in pixels, fx = fy = (H/2) / tan(fovy/2)."""
+    return (height / 2.0) / jnp.tan(jnp.deg2rad(fovy_deg) / 2.0)
+
+
 def camera_rays(cam_pos, cam_rot, fovy_deg, height: int, width: int):
     """World-frame ray origin [3] and directions [H, W, 3] with camera-frame z = -1 (so t is z-depth)."""
-    f = (height / 2.0) / jnp.tan(jnp.deg2rad(fovy_deg) / 2.0)
+    f = _focal(fovy_deg, height)
     v, u = jnp.meshgrid(jnp.arange(height, dtype=jnp.float32), jnp.arange(width, dtype=jnp.float32), indexing="ij")
     dirs = jnp.stack([(u - (width - 1) / 2.0) / f, -(v - (height - 1) / 2.0) / f, -jnp.ones_like(u)], -1)
     return cam_pos, dirs @ cam_rot.T
@@ -380,7 +384,7 @@ def render(
     grid = jnp.pad(grid, ((0, rows * tile_px - height), (0, cols * tile_px - width), (0, 0)), mode="edge")
     dirs = grid.reshape(rows, tile_px, cols, tile_px, 3).transpose(0, 2, 1, 3, 4).reshape(rows * cols, -1, 3)
     sizes = None if geom_size is None else jnp.asarray(geom_size, jnp.float32)
-    focal = (height / 2.0) / jnp.tan(jnp.deg2rad(fovy_deg) / 2.0)
+    focal = _focal(fovy_deg, height)
     groups, culled = [], []
     for name, ids, params in scene.groups:
         params = jnp.asarray(params if sizes is None or name == "mesh" else sizes[ids])
@@ -393,16 +397,10 @@ def render(
             )
         else:
             culled.append(None)
-    live = [i for i, m in enumerate(culled) if m is not None]
-
-    def trace(xs):
-        tile_dirs, masks = xs
-        candidates = [None] * len(groups)
-        for i, m in zip(live, masks, strict=True):
-            candidates[i] = m
-        return _trace_tile(groups, origin, tile_dirs, candidates, chunk, near)
-
-    t, ids, normals = jax.lax.map(trace, (dirs, [culled[i] for i in live]), batch_size=tiles_per_step)
+    # (a None entry is an empty pytree: lax.map passes it through to `_trace_tile` as None)
+    t, ids, normals = jax.lax.map(
+        lambda xs: _trace_tile(groups, origin, xs[0], xs[1], chunk, near), (dirs, culled), batch_size=tiles_per_step
+    )
 
     def untile(x):  # [tiles, tile_px^2, ...] -> [H * W, ...] in row-major pixel order
         x = x.reshape(rows, cols, tile_px, tile_px, *x.shape[2:]).swapaxes(1, 2)
