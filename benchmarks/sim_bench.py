@@ -4,10 +4,13 @@ camera-frames/s (3 cameras, RGB-D) for several batch sizes.
     python -m benchmarks.sim_bench [--batch 1 8 64] [--image-size 128] [--steps 5]
 
 Steps and renders are timed separately (each jitted and vmapped over the batch, median of repeated runs
-after warm-up, block_until_ready). Tasks: every task of one kitchen family (`--family`), mixed in the batch.
+after warm-up, block_until_ready). With `--cull` the renderer culls geoms per pixel tile, and the unculled
+render of the same states is timed in the same run for the ratio. Tasks: every task of one kitchen family
+(`--family`), mixed in the batch.
 """
 
 import argparse
+import dataclasses
 
 import jax
 
@@ -42,6 +45,9 @@ def main() -> None:
         return jax.lax.scan(body, state, actions)[0].data.qpos
 
     observe = jax.jit(lambda s: jax.vmap(env.observe)(s)["depth"])
+    # with --cull, the unculled render of the same states is timed too: the renderer's gain from one run
+    unculled = dataclasses.replace(env, render_options=tuple((k, v) for k, v in env.render_options if k != "cull"))
+    observe_unculled = jax.jit(lambda s: jax.vmap(unculled.observe)(s)["depth"])
     rows = []
     for batch in args.batch:
         state = reset(jax.random.split(jax.random.key(0), batch))
@@ -58,6 +64,10 @@ def main() -> None:
             "camera_frames_per_s": batch * len(env.cameras) / render_t["median_s"],
             "env_steps_per_s_with_rendering": batch / (step_t["median_s"] / args.steps + render_t["median_s"]),
         }
+        if args.cull:
+            unculled_s = time_fn(observe_unculled, state, warmup=1, repeats=args.repeats)["median_s"]
+            row |= {"render_median_s_unculled": unculled_s, "cull_speedup": unculled_s / render_t["median_s"]}
+            print(f"batch {batch:5d}: culling renders {row['cull_speedup']:.2f}x faster", flush=True)
         rows.append(row)
         print(
             f"batch {batch:5d}: {row['env_steps_per_s']:9.1f} env-steps/s, {row['camera_frames_per_s']:9.1f} "
