@@ -25,6 +25,7 @@ from flax import nnx
 from benchmarks.record import time_fn, write_record
 from pointmap_jax import geometry as geo
 from pointmap_jax.models import flops, policies
+from pointmap_jax.models.attention import ATTENTION
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0Config
@@ -129,6 +130,7 @@ def main() -> None:
         default=["none", "pointmap"],
         choices=("none", "pointmap", "plucker", "plucker_depth", "depth", "pointcloud"),
     )
+    parser.add_argument("--attention", default="einsum", choices=ATTENTION, help="attention kernel (Pi0Config)")
     parser.add_argument("--skip-train", action="store_true")
     parser.add_argument("--tiny", action="store_true", help="tiny dummy variants: a CPU smoke run of this script")
     args = parser.parse_args()
@@ -138,13 +140,14 @@ def main() -> None:
 
         base = configs.TINY_SMOLVLA if args.tiny else SmolVLAConfig(dtype="bfloat16", remat_policy="nothing_saveable")
     else:
-        base = Pi0Config(pi05=args.config == "pi05")
+        base = Pi0Config(pi05=args.config == "pi05", attention=args.attention)
         if args.tiny:
             base = Pi0Config.from_variants(
                 paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=base.pi05,
-                vocab_size=1024,
+                vocab_size=1024, attention=args.attention,
             )  # fmt: skip
-    record = {"config": args.config, "batch": args.batch, "latency_batch": args.latency_batch, "kinds": {}}
+    record = {"config": args.config, "attention": args.attention if args.config != "smolvla" else "einsum",
+              "batch": args.batch, "latency_batch": args.latency_batch, "kinds": {}}  # fmt: skip
     path = None
     for kind in args.geometry:
         geometry = GeometryConfig(kind, fusion="concat" if kind == "pointcloud" else "add")

@@ -14,6 +14,7 @@ from flax import nnx
 
 from pointmap_jax.models import lora as lora_lib
 from pointmap_jax.models import params as P
+from pointmap_jax.models.attention import check_attention, fused_attention
 from pointmap_jax.models.sharding_hints import constrain_batch
 
 PALIGEMMA_VOCAB_SIZE = 257_152
@@ -107,8 +108,9 @@ def _feed_forward(x: jax.Array, p: dict, cfg: lora_lib.LoRAConfig | None) -> jax
     return dot(hidden, p["linear"], *((p["linear_lora_a"], p["linear_lora_b"]) if lora else ()))
 
 
-def _attention(xs, layer, configs, positions, mask, kv_cache):
-    """Shared attention over the experts' concatenated sequences; returns per-expert outputs and (k, v)."""
+def _attention(xs, layer, configs, positions, mask, kv_cache, attention):
+    """Shared attention over the experts' concatenated sequences; returns per-expert outputs and (k, v).
+    attention: the kernel (`models.attention.ATTENTION`)."""
     attn = layer["attn"]
     dtype = next(x.dtype for x in xs if x is not None)
     qs, ks, vs = [], [], []
@@ -126,14 +128,17 @@ def _attention(xs, layer, configs, positions, mask, kv_cache):
         k = jnp.concatenate([kv_cache[0], k], axis=1)
         v = jnp.concatenate([kv_cache[1], v], axis=1)
     b, t, n, h = q.shape
-    kv_heads = configs[0].num_kv_heads
-    q = q.reshape(b, t, kv_heads, n // kv_heads, h)
-    logits = jnp.einsum("BTKGH,BSKH->BKGTS", q, k, preferred_element_type=jnp.float32)
     if mask.shape != (b, 1, t, k.shape[1]):
         raise ValueError(f"attention mask has shape {mask.shape}, expected {(b, 1, t, k.shape[1])}.")
-    logits = jnp.where(mask[:, :, None, :, :], logits, BIG_NEG)
-    probs = jax.nn.softmax(logits, axis=-1).astype(dtype)
-    encoded = jnp.einsum("BKGTS,BSKH->BTKGH", probs, v).reshape(b, t, n, h)
+    if attention == "einsum":
+        kv_heads = configs[0].num_kv_heads
+        q = q.reshape(b, t, kv_heads, n // kv_heads, h)
+        logits = jnp.einsum("BTKGH,BSKH->BKGTS", q, k, preferred_element_type=jnp.float32)
+        logits = jnp.where(mask[:, :, None, :, :], logits, BIG_NEG)
+        probs = jax.nn.softmax(logits, axis=-1).astype(dtype)
+        encoded = jnp.einsum("BKGTS,BSKH->BTKGH", probs, v).reshape(b, t, n, h)
+    else:
+        encoded = fused_attention(q, k, v, mask, attention)
     out, start = [], 0
     for i, (x, cfg) in enumerate(zip(xs, configs, strict=True)):
         if x is None:
@@ -149,7 +154,7 @@ def _attention(xs, layer, configs, positions, mask, kv_cache):
     return out, (k, v)
 
 
-def _block(xs, layer, configs, positions, mask, adarms_cond, kv_cache):
+def _block(xs, layer, configs, positions, mask, adarms_cond, kv_cache, attention):
     xs = [None if x is None else constrain_batch(x) for x in xs]
     pre, gates = [], []
     for i, x in enumerate(xs):
@@ -160,7 +165,7 @@ def _block(xs, layer, configs, positions, mask, adarms_cond, kv_cache):
         y, gate = rms_norm(x, layer[expert_name("pre_attention_norm", i)], adarms_cond[i])
         pre.append(y)
         gates.append(gate)
-    post, kv = _attention(pre, layer, configs, positions, mask, kv_cache)
+    post, kv = _attention(pre, layer, configs, positions, mask, kv_cache, attention)
     xs = [None if x is None else _gated_residual(x, y, g) for x, y, g in zip(xs, post, gates, strict=True)]
     out = []
     for i, (x, cfg) in enumerate(zip(xs, configs, strict=True)):
@@ -176,7 +181,8 @@ class Gemma(nnx.Module):
     """The experts' weights under openpi's names (`embedder`, `layers/...`, `final_norm[_i]`).
 
     `adarms[i]` makes expert i's norms adaptive (pi0.5's action expert): their params are `Dense_0`
-    (zero-initialised, width -> 3 * width) instead of `scale`.
+    (zero-initialised, width -> 3 * width) instead of `scale`. `attention`: the attention kernel
+    (`models.attention.ATTENTION`; "einsum", openpi's formulation, by default).
     """
 
     def __init__(
@@ -187,8 +193,10 @@ class Gemma(nnx.Module):
         adarms: tuple[bool, ...] | None = None,
         embed_dtype: str = "bfloat16",
         remat_policy: str | None = "nothing_saveable",
+        attention: str = "einsum",
         rngs: nnx.Rngs,
     ) -> None:
+        check_attention(attention)
         first = configs[0]
         for cfg in configs[1:]:
             if (cfg.depth, cfg.num_heads, cfg.num_kv_heads, cfg.head_dim) != (
@@ -200,7 +208,7 @@ class Gemma(nnx.Module):
                 raise ValueError("All experts must share depth, num_heads, num_kv_heads and head_dim.")
         self.configs = tuple(configs)
         self.adarms = tuple(adarms) if adarms is not None else (False,) * len(configs)
-        self.embed_dtype, self.remat_policy = jnp.dtype(embed_dtype), remat_policy
+        self.embed_dtype, self.remat_policy, self.attention = jnp.dtype(embed_dtype), remat_policy, attention
         depth = first.depth
         lecun = jax.nn.initializers.lecun_normal
         self.embedder = P.ParamGroup(
@@ -280,7 +288,7 @@ class Gemma(nnx.Module):
 
         def body(carry, layer_and_cache):
             layer, cache = layer_and_cache
-            out, kv = _block(carry, layer, configs, positions, mask, conds, cache)
+            out, kv = _block(carry, layer, configs, positions, mask, conds, cache, self.attention)
             return out, kv
 
         xs, kv = P.scan_layers(body, xs, p["layers"], kv_cache, policy_name=self.remat_policy)

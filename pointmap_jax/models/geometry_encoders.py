@@ -138,8 +138,10 @@ class SiglipGeometryTower(SigLIP):
     """A SigLIP tower of the RGB tower's architecture (same leaf paths as `PaliGemma/img/...`), with a
     learnable 1x1 conv `input_proj` (C -> 3) in front when the input does not have 3 channels."""
 
-    def __init__(self, kind: str, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, rngs) -> None:
-        super().__init__(siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
+    def __init__(
+        self, kind: str, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, attention="einsum", rngs
+    ) -> None:
+        super().__init__(siglip, out_width, dtype=dtype, remat_policy=remat_policy, attention=attention, rngs=rngs)
         channels = IN_CHANNELS[kind]
         if channels != 3:
             self.input_proj = P.ParamGroup(
@@ -181,11 +183,20 @@ class PointCloudEncoder(nnx.Module):
 
 
 def make_geometry_encoder(
-    cfg: GeometryConfig, siglip: SiglipConfig, out_width: int, *, dtype: str, remat_policy, rngs: nnx.Rngs
+    cfg: GeometryConfig,
+    siglip: SiglipConfig,
+    out_width: int,
+    *,
+    dtype: str,
+    remat_policy,
+    attention: str = "einsum",
+    rngs: nnx.Rngs,
 ) -> nnx.Module:
     if cfg.kind == "pointcloud":
         return PointCloudEncoder(cfg, out_width, rngs=rngs)
-    return SiglipGeometryTower(cfg.kind, siglip, out_width, dtype=dtype, remat_policy=remat_policy, rngs=rngs)
+    return SiglipGeometryTower(
+        cfg.kind, siglip, out_width, dtype=dtype, remat_policy=remat_policy, attention=attention, rngs=rngs
+    )
 
 
 class GeometryFusion:

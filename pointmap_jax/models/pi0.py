@@ -15,6 +15,7 @@ from flax import nnx
 
 from pointmap_jax.geometry import Pad, resize_with_pad
 from pointmap_jax.models import params as P
+from pointmap_jax.models.attention import check_attention
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig, GeometryFusion, make_geometry_encoder
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation
@@ -39,6 +40,7 @@ class Pi0Config:
     vocab_size: int = PALIGEMMA_VOCAB_SIZE
     dtype: str = "bfloat16"
     remat_policy: str | None = "nothing_saveable"
+    attention: str = "einsum"  # the attention kernel of every tower and the LLM: `models.attention.ATTENTION`
     discrete_state_input: bool | None = None
     image_keys: tuple[str, ...] = IMAGE_KEYS
     geometry: GeometryConfig = GeometryConfig()
@@ -50,6 +52,7 @@ class Pi0Config:
             object.__setattr__(self, "discrete_state_input", self.pi05)
         if self.dtype not in ("bfloat16", "float32"):
             raise ValueError(f"Pi0Config.dtype must be 'bfloat16' or 'float32', got {self.dtype!r}.")
+        check_attention(self.attention, "Pi0Config.attention")
 
     @property
     def image_resolution(self) -> tuple[int, int]:
@@ -158,6 +161,7 @@ class Pi0(GeometryFusion, nnx.Module):
             config.paligemma.width,
             dtype=config.dtype,
             remat_policy=config.remat_policy,
+            attention=config.attention,
             rngs=rngs,
         )
         llm = Gemma(
@@ -166,6 +170,7 @@ class Pi0(GeometryFusion, nnx.Module):
             adarms=(False, config.pi05),
             embed_dtype=config.dtype,
             remat_policy=config.remat_policy,
+            attention=config.attention,
             rngs=rngs,
         )
         self.PaliGemma = P.ParamGroup(img=img, llm=llm)
@@ -183,7 +188,7 @@ class Pi0(GeometryFusion, nnx.Module):
         if geometry.enabled:
             encoder = make_geometry_encoder(
                 geometry, config.siglip, config.paligemma.width, dtype=config.dtype,
-                remat_policy=config.remat_policy, rngs=rngs,
+                remat_policy=config.remat_policy, attention=config.attention, rngs=rngs,
             )  # fmt: skip
             setattr(self, geometry.tower_name, encoder)
             if geometry.init == "rgb":

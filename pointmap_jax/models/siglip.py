@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from pointmap_jax.models import params as P
+from pointmap_jax.models.attention import check_attention, fused_attention
 from pointmap_jax.models.sharding_hints import constrain_batch
 
 # (width, depth, mlp_dim, num_heads) per big_vision variant; "dummy" is the tiny tower of the openpi
@@ -101,8 +102,9 @@ def _dense(x: jax.Array, kernel: jax.Array, bias: jax.Array | None, dtype) -> ja
     return y if bias is None else y + bias.astype(dtype)
 
 
-def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype) -> jax.Array:
-    """One pre-LN block: x + MHA(LN(x)); x + MLP(LN(x)). x [N, T, W] in `dtype`."""
+def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype, attention: str) -> jax.Array:
+    """One pre-LN block: x + MHA(LN(x)); x + MLP(LN(x)). x [N, T, W] in `dtype`; attention: the kernel
+    (`models.attention.ATTENTION`)."""
     x = constrain_batch(x)
     attn = p["MultiHeadDotProductAttention_0"]
     y = layer_norm(x, p["LayerNorm_0"]["scale"], p["LayerNorm_0"]["bias"], dtype)
@@ -111,9 +113,12 @@ def _encoder_block(x: jax.Array, p: dict, num_heads: int, dtype) -> jax.Array:
         for n in ("query", "key", "value")
     )
     q = q / jnp.sqrt(q.shape[-1]).astype(dtype)
-    logits = jnp.einsum("nqhd,nkhd->nhqk", q, k)
-    weights = jax.nn.softmax(logits).astype(dtype)
-    o = jnp.einsum("nhqk,nkhd->nqhd", weights, v)
+    if attention == "einsum":
+        logits = jnp.einsum("nqhd,nkhd->nhqk", q, k)
+        weights = jax.nn.softmax(logits).astype(dtype)
+        o = jnp.einsum("nhqk,nkhd->nqhd", weights, v)
+    else:
+        o = fused_attention(q, k, v, None, attention)
     y = jnp.einsum("nthd,hdw->ntw", o, attn["out"]["kernel"].astype(dtype)) + attn["out"]["bias"].astype(dtype)
     x = x + y
     mlp = p["MlpBlock_0"]
@@ -138,11 +143,13 @@ def siglip_embed(p: dict, images: jax.Array, cfg: SiglipConfig) -> jax.Array:
     return x.reshape(n, h * w, c) + p["pos_embedding"].astype(jnp.float32)
 
 
-def siglip_encode(p: dict, embedded: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None) -> jax.Array:
+def siglip_encode(
+    p: dict, embedded: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None, attention: str = "einsum"
+) -> jax.Array:
     """Encoder blocks + final LayerNorm: [N, num_tokens, width] -> same shape in `dtype`."""
 
     def body(carry, layer):
-        return _encoder_block(carry, layer[0], cfg.num_heads, dtype), None
+        return _encoder_block(carry, layer[0], cfg.num_heads, dtype, attention), None
 
     x, _ = P.scan_layers(body, embedded.astype(dtype), p["Transformer"]["encoderblock"], policy_name=remat_policy)
     norm = p["Transformer"]["encoder_norm"]
@@ -156,16 +163,19 @@ def siglip_head(p: dict, encoded: jax.Array, cfg: SiglipConfig, dtype) -> jax.Ar
     return _dense(encoded, p["head"]["kernel"], p["head"].get("bias"), dtype)
 
 
-def siglip_forward(p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None) -> jax.Array:
+def siglip_forward(
+    p: dict, images: jax.Array, cfg: SiglipConfig, dtype, remat_policy: str | None, attention: str = "einsum"
+) -> jax.Array:
     """images [N, H, W, C] float (in [-1, 1] for RGB) -> tokens [N, num_output_tokens, out_width] in `dtype`."""
-    encoded = siglip_encode(p, siglip_embed(p, images, cfg), cfg, dtype, remat_policy)
+    encoded = siglip_encode(p, siglip_embed(p, images, cfg), cfg, dtype, remat_policy, attention)
     return siglip_head(p, encoded, cfg, dtype)
 
 
 class SigLIP(nnx.Module):
     """SigLIP tower with openpi's parameter names (`embedding`, `pos_embedding`, `Transformer`, `head`).
 
-    in_channels is 3 for RGB and pointmaps; geometry variants may use other channel counts.
+    in_channels is 3 for RGB and pointmaps; geometry variants may use other channel counts. `attention`: the
+    attention kernel (`models.attention.ATTENTION`).
     """
 
     def __init__(
@@ -175,10 +185,12 @@ class SigLIP(nnx.Module):
         *,
         dtype: str = "bfloat16",
         remat_policy: str | None = "nothing_saveable",
+        attention: str = "einsum",
         in_channels: int = 3,
         rngs: nnx.Rngs,
     ) -> None:
-        self.cfg, self.dtype, self.remat_policy = cfg, jnp.dtype(dtype), remat_policy
+        check_attention(attention)
+        self.cfg, self.dtype, self.remat_policy, self.attention = cfg, jnp.dtype(dtype), remat_policy, attention
         w, d, m, heads, hd, ps = (
             cfg.width,
             cfg.depth,
@@ -223,4 +235,4 @@ class SigLIP(nnx.Module):
 
     def __call__(self, images: jax.Array) -> jax.Array:
         """images [N, image_size, image_size, C] -> tokens [N, num_output_tokens, out_width] (compute dtype)."""
-        return siglip_forward(P.module_arrays(self), images, self.cfg, self.dtype, self.remat_policy)
+        return siglip_forward(P.module_arrays(self), images, self.cfg, self.dtype, self.remat_policy, self.attention)
