@@ -19,6 +19,7 @@ import collections
 import concurrent.futures
 import functools
 import json
+import logging
 import multiprocessing
 import os
 import pathlib
@@ -29,6 +30,18 @@ import numpy as np
 
 from pointmap_jax.data import records, schema
 from pointmap_jax.paths import flatten
+
+
+class _DropOpenCVNotice:
+    """TFDS decodes PNG frames with PIL when OpenCV is absent and says so at WARNING on the first frame: a
+    notice, not a fault (OpenCV decodes a 128 px frame in ~0.16 ms against PIL's ~0.26 ms, measured, and is a
+    170 MB install). Only that line is dropped; `pip install opencv-python-headless` makes TFDS use it."""
+
+    def filter(self, record) -> bool:
+        return not str(record.msg).startswith("OpenCV is not installed")
+
+
+_OPENCV_NOTICE_FILTER = _DropOpenCVNotice()
 
 DATASET_NAME = "kitchen_demos"
 VERSION = "1.0.0"
@@ -238,6 +251,8 @@ class DemoDataset:
 
     def __init__(self, root: str | os.PathLike, *, horizon: int, tokenize=None) -> None:
         import tensorflow_datasets as tfds
+
+        logging.getLogger("absl").addFilter(_OPENCV_NOTICE_FILTER)  # a no-op when already added
 
         self.path = dataset_dir(root)
         self.builder = tfds.builder_from_directory(str(self.path))
