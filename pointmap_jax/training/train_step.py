@@ -43,7 +43,7 @@ def param_norm(params) -> jax.Array:
         for keypath, leaf in jax.tree_util.tree_flatten_with_path(params)[0]
         if leaf.ndim > 1 and path_str(keypath).rsplit("/", 1)[-1] not in _NORM_EXCLUDED
     ]
-    return optax.global_norm(leaves)
+    return optax.tree.norm(leaves)
 
 
 def _split_microbatches(tree, accum_steps: int):
@@ -101,7 +101,7 @@ def make_train_step(
         if ema is not None:
             ema = jax.tree.map(lambda e, p: ema_decay * e + (1 - ema_decay) * p, ema, params)
         new_state = dataclasses.replace(state, step=state.step + 1, params=params, opt_state=opt_state, ema_params=ema)
-        metrics = {"loss": loss, "grad_norm": optax.global_norm(grads), "param_norm": param_norm(params)}
+        metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads), "param_norm": param_norm(params)}
         return new_state, metrics
 
     return train_step

@@ -13,6 +13,7 @@ from flax import nnx
 import configs
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0, Pi0Config
+from tests.models.random_weights import random_model
 
 # Tiny pi0.5: the SigLIP tower and the two-expert Gemma (a padded prompt and a missing camera in the prefix mask,
 # the KV cache in sampling) go through the kernel; the pointmap tower is the same SigLIP code (its setting is
@@ -40,23 +41,8 @@ def _obs(batch: int, seed: int = 0) -> Observation:
     )
 
 
-def _split(config: Pi0Config):
-    """(graphdef, params): the model's structure without running its initializers (their compile would dominate
-    this test), and random non-degenerate weights (zero-initialised heads would hide paths) from one program."""
-    graphdef, abstract = nnx.split(jax.eval_shape(lambda: Pi0(config, rngs=nnx.Rngs(0))), nnx.Param)
-
-    @jax.jit
-    def fill(key):
-        leaves, tree = jax.tree.flatten(abstract)
-        return jax.tree.unflatten(
-            tree, [0.05 * jax.random.normal(jax.random.fold_in(key, i), a.shape, a.dtype) for i, a in enumerate(leaves)]
-        )
-
-    return graphdef, fill(jax.random.key(7))
-
-
 def _outputs(config: Pi0Config, obs: Observation) -> tuple:
-    graphdef, params = _split(config)
+    graphdef, params = nnx.split(random_model(config, 7), nnx.Param)
     actions = jax.random.normal(jax.random.key(1), (obs.batch_size, config.action_horizon, config.action_dim))
     noise = jax.random.normal(jax.random.key(2), actions.shape)
 
@@ -98,7 +84,7 @@ def test_cudnn_kernel_matches_the_einsum_formulation_in_bf16():
     obs = _obs(batch=2)
 
     def loss_and_grads(config):
-        graphdef, params = _split(config)
+        graphdef, params = nnx.split(random_model(config, 7), nnx.Param)
         actions = jax.random.normal(jax.random.key(1), (2, config.action_horizon, config.action_dim))
 
         def loss(p):

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from pointmap_jax.models import openpi_io, policies
+from pointmap_jax.models import openpi_io
 from pointmap_jax.models import params as P
 from pointmap_jax.models.pi0 import Pi0
+from tests.models.random_weights import random_model
 
 SET = "tiny_pi05_mixed_seed0"
 
@@ -87,7 +88,7 @@ def test_paligemma_npz_fills_only_its_subtrees(openpi_fixtures, tmp_path):
     np.savez(tmp_path / "pt_224.npz", **npz)
     loaded = openpi_io.load_paligemma_npz(tmp_path / "pt_224.npz")
     model, _ = _tiny_model(d)
-    model = policies.make_model(model.config, rngs=nnx.Rngs(3))
+    model = random_model(model.config, 3)
     before = openpi_io.model_params(model)
     kept = openpi_io.load_into_model(model, loaded, allow_missing=".*")
     after = openpi_io.model_params(model)

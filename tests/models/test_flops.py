@@ -3,13 +3,13 @@
 import jax
 import jax.numpy as jnp
 import pytest
-from flax import nnx
 
-from pointmap_jax.models import flops, policies
+from pointmap_jax.models import flops
 from pointmap_jax.models.gemma import GemmaConfig
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation
 from pointmap_jax.models.pi0 import Pi0Config, make_attn_mask
 from pointmap_jax.models.siglip import SiglipConfig
+from tests.models.random_weights import random_model
 
 
 def _config(pi05: bool) -> Pi0Config:
@@ -46,7 +46,7 @@ def _close(ours: int, xla: float) -> bool:
 @pytest.mark.parametrize("pi05", [False, True])
 def test_forward_flops_match_xla_cost_analysis(pi05):
     config = _config(pi05)
-    model = policies.make_model(config, rngs=nnx.Rngs(0))
+    model = random_model(config)
     batch = 2
     x_t = jnp.zeros((batch, config.action_horizon, config.action_dim))
     # both outputs returned so that XLA cannot drop the prefix's last-layer work (the scanned model can't)
@@ -58,14 +58,14 @@ def test_forward_flops_match_xla_cost_analysis(pi05):
 
 def test_sample_flops_compose_prefill_and_cached_steps():
     config = _config(True)
-    model = policies.make_model(config, rngs=nnx.Rngs(0))
+    model = random_model(config)
     obs = _obs(config, 1)
     llm = model.PaliGemma.llm
     vision = _xla_flops(model.embed_images, obs)
-    tokens, mask, ar = model.embed_prefix(obs)
+    tokens, mask, ar = jax.jit(model.embed_prefix)(obs)  # (eagerly, every op would compile on its own)
     positions = jnp.cumsum(mask, axis=1) - 1
     prefill = _xla_flops(lambda t: llm([t, None], positions, make_attn_mask(mask, ar)), tokens)
-    _, kv = llm([tokens, None], positions, make_attn_mask(mask, ar))
+    _, kv = jax.jit(lambda t: llm([t, None], positions, make_attn_mask(mask, ar)))(tokens)
     horizon = config.action_horizon
     suffix = jnp.zeros((1, horizon, config.action_expert.width))
     full_mask = jnp.ones((1, horizon, tokens.shape[1] + horizon), bool)

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from pointmap_jax.models import flops, openpi_io, policies
+from pointmap_jax.models import flops, openpi_io
 from pointmap_jax.models import params as P
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation, observation_from_cameras
 from pointmap_jax.models.pi0 import Pi0, Pi0Config
 from tests.geometry import reference as ref
+from tests.models.random_weights import random_model, randomize
 
 TINY = Pi0Config.from_variants(
     paligemma_variant="dummy", action_expert_variant="dummy", siglip_variant="dummy/14", pi05=True,
@@ -48,18 +49,10 @@ def _scene_obs(batch: int, rng: np.random.Generator, cams=(CAM_A, CAM_B, CAM_A),
     )  # fmt: skip
 
 
-def _randomize(model: nnx.Module, seed: int) -> None:
-    """Non-degenerate weights everywhere (zero-initialised heads and adaRMS would hide gradient paths)."""
-    key = jax.random.key(seed)
-    for i, (_, param) in enumerate(P.iter_params(model)):
-        value = P.param_value(param)
-        P.set_param_value(param, 0.05 * jax.random.normal(jax.random.fold_in(key, i), value.shape, value.dtype))
-
-
 def test_pointmap_tower_is_rgb_copy_after_openpi_load(openpi_fixtures):
     params = openpi_io.load_openpi_params(openpi_fixtures / "tiny_pi05_seed0" / "checkpoint")
     config = openpi_io.infer_config(params, action_horizon=10, max_token_len=32, geometry=GeometryConfig("pointmap"))
-    model = policies.make_model(config, rngs=nnx.Rngs(0))
+    model = random_model(config)
     openpi_io.load_into_model(model, params, allow_missing=config.geometry.new_params_regex())
     copied = model.init_geometry_from_rgb()
     rgb = {p: P.param_value(v) for p, v in P.iter_params(model.PaliGemma.img)}
@@ -74,11 +67,11 @@ def test_pointmap_tower_is_rgb_copy_after_openpi_load(openpi_fixtures):
 def test_zero_pointmap_tower_reproduces_rgb_only_outputs(openpi_fixtures):
     params = openpi_io.load_openpi_params(openpi_fixtures / "tiny_pi05_seed0" / "checkpoint")
     base = openpi_io.infer_config(params, action_horizon=10, max_token_len=32, dtype="float32", remat_policy=None)
-    rgb_model = policies.make_model(base, rngs=nnx.Rngs(0))
+    rgb_model = random_model(base)
     openpi_io.load_into_model(rgb_model, params)
-    pm_model = policies.make_model(dataclasses.replace(base, geometry=GeometryConfig("pointmap")), rngs=nnx.Rngs(0))
+    pm_model = random_model(dataclasses.replace(base, geometry=GeometryConfig("pointmap")))
     openpi_io.load_into_model(pm_model, params, allow_missing="PointmapTower/.*")
-    _randomize(pm_model.PointmapTower, 1)
+    randomize(pm_model.PointmapTower, 1)
     head = pm_model.PointmapTower.head
     P.set_param_value(head.kernel, jnp.zeros_like(P.param_value(head.kernel)))
     P.set_param_value(head.bias, jnp.zeros_like(P.param_value(head.bias)))
@@ -107,8 +100,7 @@ PAPER_VARIANTS = [
 @pytest.mark.parametrize("geometry", PAPER_VARIANTS, ids=lambda g: f"{g.kind}-{g.frame}-{g.fusion}-{g.init}")
 def test_variant_trains_samples_and_gets_gradients_everywhere(geometry):
     config = dataclasses.replace(TINY, geometry=geometry)
-    model = policies.make_model(config, rngs=nnx.Rngs(0))
-    _randomize(model, 0)
+    model = random_model(config, 0)
     graphdef, params = nnx.split(model, nnx.Param)
     obs = _scene_obs(2, np.random.default_rng(2))
     actions = jnp.asarray(np.random.default_rng(3).normal(size=(2, 10, 8)), jnp.float32)
@@ -129,7 +121,7 @@ def test_variant_trains_samples_and_gets_gradients_everywhere(geometry):
     assert dead == ["['PaliGemma']['llm']['final_norm']['scale'].value"], f"no gradient reaches {dead}"
     assert any(geometry.tower_name in k for k in flat)
     # the prefix grows only with concat fusion, and the FLOP formula knows by how much
-    tokens, _, _ = model.embed_prefix(obs)
+    tokens = jax.eval_shape(lambda o: model.embed_prefix(o)[0], obs)
     assert tokens.shape[1] == flops.prefix_len(config)
 
 

@@ -183,12 +183,16 @@ def test_geometry_tower_on_smolvla_starts_as_the_vision_tower_and_trains(fixture
     def loss(state):
         return jnp.mean(nnx.merge(graphdef, state).compute_loss(jax.random.key(0), obs, actions))
 
-    value, grads = jax.value_and_grad(loss)(state)
+    @jax.jit  # one program (run eagerly, the model's ops compiled one by one: most of this test's time)
+    def run(state):
+        value, grads = jax.value_and_grad(loss)(state)
+        return value, grads, nnx.merge(graphdef, state).sample_actions(jax.random.key(1), obs, num_steps=2)
+
+    value, grads, actions_out = run(state)
     assert np.isfinite(float(value))
     tower_grads = nnx.State(grads)[c.geometry.tower_name]
     norms = [float(jnp.linalg.norm(g)) for g in jax.tree.leaves(tower_grads)]
     assert all(np.isfinite(norms)) and max(norms) > 0  # the tower is in the loss
-    actions_out = nnx.merge(graphdef, state).sample_actions(jax.random.key(1), obs, num_steps=2)
     assert actions_out.shape == (batch, c.chunk_size, c.max_action_dim) and np.isfinite(np.asarray(actions_out)).all()
 
 

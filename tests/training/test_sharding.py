@@ -13,7 +13,6 @@ from flax import nnx
 
 import configs
 from pointmap_jax.data.loader import Loader
-from pointmap_jax.models import policies
 from pointmap_jax.models.observation import Observation
 from pointmap_jax.models.pi0 import Pi0
 from pointmap_jax.training import sharding
@@ -21,6 +20,7 @@ from pointmap_jax.training.config import ShardingConfig
 from pointmap_jax.training.optimizer import make_optimizer, path_str
 from pointmap_jax.training.train_loop import make_dataset
 from pointmap_jax.training.train_step import init_train_state, make_train_step
+from tests.models.random_weights import random_model
 
 GOLDEN = pathlib.Path(__file__).parent / "golden" / "pi05_kitchen_pointmap_fsdp8.json"
 
@@ -75,7 +75,7 @@ def _first_losses(fsdp_devices: int, devices) -> list[float]:
     loader = Loader(dataset, global_batch=8, seed=0, camera_slots=config.data.camera_slots, stats=stats,
                     quantile=True, action_dim=config.model.action_dim)  # fmt: skip
     with jax.set_mesh(mesh):
-        graphdef, params = nnx.split(policies.make_model(config.model, rngs=nnx.Rngs(0)), nnx.Param)
+        graphdef, params = nnx.split(random_model(config.model), nnx.Param)  # the same weights for both meshes
         tx = make_optimizer(config.optimizer, config.schedule)
         state = init_train_state(params, tx, ema=False)
         shardings = sharding.tree_shardings(state, mesh, config.sharding)
