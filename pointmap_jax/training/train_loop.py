@@ -191,14 +191,18 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         graphdef, params = nnx.split(model, nnx.Param)
         del model
         param_shardings = sharding.tree_shardings(params, mesh, config.sharding)
-        params = jax.device_put(params, param_shardings)
+        # Donated here and below: the state takes over the parameters' buffers instead of copying them. A copy
+        # would hold the weights twice while the state is built (13 GB more for pi0.5 in float32) and leave the
+        # freed originals as holes between the state's buffers, where the step's large activations don't fit.
+        params = jax.device_put(params, param_shardings, donate=True)
         trainable = config.trainable()
         tx = make_optimizer(config.optimizer, config.schedule, trainable, params)
         abstract = jax.eval_shape(lambda p: init_train_state(p, tx, config.ema_decay is not None), params)
         state_shardings = sharding.tree_shardings(abstract, mesh, config.sharding)
-        state = jax.jit(lambda p: init_train_state(p, tx, config.ema_decay is not None), out_shardings=state_shardings)(
-            params
-        )
+        state = jax.jit(
+            lambda p: init_train_state(p, tx, config.ema_decay is not None), out_shardings=state_shardings,
+            donate_argnums=0,
+        )(params)  # fmt: skip
         del params
 
         checkpointer = Checkpointer(run_dir, config.checkpoint)
