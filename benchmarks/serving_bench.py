@@ -23,6 +23,7 @@ import configs
 from benchmarks.record import write_record
 from pointmap_jax.data.normalize import NormStats
 from pointmap_jax.models import policies
+from pointmap_jax.models.attention import ATTENTION
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.serving.policy import Policy
 from pointmap_jax.serving.serve import PolicyServer
@@ -34,6 +35,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--geometry", default="pointmap")
     parser.add_argument("--requests", type=int, default=20)
+    parser.add_argument("--attention", default="einsum", choices=ATTENTION, help="attention kernel (Pi0Config)")
     parser.add_argument("--tiny", action="store_true", help="the debug model: a CPU smoke run of this script")
     args = parser.parse_args()
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
@@ -41,7 +43,7 @@ def main() -> None:
     base = configs.get_config("debug_pointmap" if args.tiny else "pi05_kitchen_pointmap")
     config = dataclasses.replace(
         base,
-        model=dataclasses.replace(base.model, geometry=GeometryConfig(args.geometry)),
+        model=dataclasses.replace(base.model, geometry=GeometryConfig(args.geometry), attention=args.attention),
         data=DataConfig(kind="synthetic", image_size=224),
     )
     model = policies.make_model(config.model, rngs=nnx.Rngs(0))
@@ -80,6 +82,7 @@ def main() -> None:
     result = {
         "model": "debug_pointmap" if args.tiny else "pi05_kitchen_pointmap (full size, bf16 weights)",
         "geometry": args.geometry,
+        "attention": args.attention,
         "requests": args.requests,
         "cameras": 3,
         "image_size": 224,

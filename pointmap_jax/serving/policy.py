@@ -98,13 +98,19 @@ class Policy:
         self._calls = 0
 
     @classmethod
-    def from_checkpoint(cls, checkpoint: str | pathlib.Path, *, dtype: str | None = None, **kwargs) -> "Policy":
-        """A checkpoint step directory holding `params/` and `assets/` (written by train.py)."""
+    def from_checkpoint(
+        cls, checkpoint: str | pathlib.Path, *, dtype: str | None = None, attention: str | None = None, **kwargs
+    ) -> "Policy":
+        """A checkpoint step directory holding `params/` and `assets/` (written by train.py). dtype / attention
+        override the compute dtype and (pi0 / pi0.5) the attention kernel (`models.attention.ATTENTION`): the
+        weights are the same whichever kernel runs them."""
         checkpoint = pathlib.Path(checkpoint)
         assets = read_assets(checkpoint)
         params = openpi_io.load_openpi_params(checkpoint)
         model_assets = assets["model"]
         if model_assets.get("kind", "pi0") == "smolvla":
+            if attention:
+                raise ValueError(f"attention={attention!r} selects pi0's attention kernel; {checkpoint} is SmolVLA.")
             config = policies.smolvla_config_from_dict(
                 model_assets["smolvla"], geometry=_geometry_from_assets(assets["geometry"]),
                 **({"dtype": dtype} if dtype else {}),
@@ -120,6 +126,7 @@ class Policy:
             image_keys=tuple(model_assets["image_keys"]),
             geometry=_geometry_from_assets(assets["geometry"]),
             **({"dtype": dtype} if dtype else {}),
+            **({"attention": attention} if attention else {}),
         )
         model = nnx.eval_shape(lambda: Pi0(config, rngs=nnx.Rngs(0)))
         openpi_io.load_into_model(model, params)

@@ -24,6 +24,7 @@ import websockets.asyncio.server as ws_server
 from websockets.exceptions import ConnectionClosed
 
 from pointmap_jax import runtime
+from pointmap_jax.models.attention import ATTENTION
 from pointmap_jax.serving.policy import ObservationError, Policy
 
 log = logging.getLogger(__name__)
@@ -133,9 +134,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--host", default="0.0.0.0")
     parser.add_argument("--tokenizer", default=None, help="PaliGemma SentencePiece model, to accept 'prompt' strings")
     parser.add_argument("--num-steps", type=int, default=10)
+    parser.add_argument("--attention", default=None, choices=ATTENTION,
+                        help="attention kernel (pi0 / pi0.5; default: the model's own, einsum)")  # fmt: skip
     args = parser.parse_args(argv)
     runtime.setup()
-    policy = Policy.from_checkpoint(args.checkpoint, num_steps=args.num_steps, tokenizer=args.tokenizer)
+    policy = Policy.from_checkpoint(
+        args.checkpoint, num_steps=args.num_steps, tokenizer=args.tokenizer, attention=args.attention
+    )
     PolicyServer(policy, args.host, args.port).serve_forever()
 
 
