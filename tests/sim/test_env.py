@@ -174,7 +174,7 @@ def test_palettes_follow_the_style_and_match_mujoco_colours(env, fns):
     env_seen, reset = env, fns[0]
     seen = _palettes(env_seen, keys)
     assert set(seen) <= set(SEEN_PALETTES) and len(set(seen)) > 1
-    one = reset(keys[0])
+    one = reset(keys[0], 0)  # the palette comes from the key alone; (key, task) is the program other tests compiled
     assert int(one.palette) == seen[0]
     model, data = env_seen.to_mujoco(one)
     counter = model.geom("counter_left").id
@@ -204,13 +204,12 @@ def objects_env():
 @pytest.fixture(scope="module")
 def objects_fns(objects_env):
     env = objects_env
-    return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.success), jax.jit(lambda s, q: mjx_forward(env, s, q))
+    return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.success), jax.jit(lambda s, q: with_qpos(env, s, q))
 
 
-def mjx_forward(env, state, qpos):
-    from mujoco import mjx
-
-    return state.replace(data=mjx.forward(env.model(state), state.data.replace(qpos=qpos)))
+def with_qpos(env, state, qpos):
+    """state posed at qpos (the success checks read world poses only: kinematics, ~half of mjx.forward's compile)."""
+    return env.pose_from_qpos(state.replace(data=state.data.replace(qpos=qpos)))
 
 
 def _free_pos(env, qpos, body, pos):
