@@ -81,7 +81,8 @@ def markdown_table(summary: dict, title: str = "Success rate (%)") -> str:
                 lines.append(f"| {category} / {task} | {t['episodes']} | {100 * t['success_rate']:.1f} |")
     for category, rate in summary["categories"].items():
         lines.append(f"| **{category}** | | **{100 * rate:.1f}** |")
-    lines.append(f"| **Average ({summary['num_tasks']} tasks)** | | **{100 * summary['average']:.1f}** |")
+    n = summary["num_tasks"]
+    lines.append(f"| **Average ({n} task{'s' if n != 1 else ''})** | | **{100 * summary['average']:.1f}** |")
     return "\n".join(lines)
 
 
