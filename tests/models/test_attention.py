@@ -1,5 +1,5 @@
 """The fused attention kernels (`Pi0Config.attention`) against the models' einsum formulation (openpi's, which the
-parity fixtures pin): same weights, same inputs, same loss, gradients and sampled actions."""
+parity fixtures pin): same weights, same inputs, same loss and sampled actions (and on the GPU, cuDNN's gradients)."""
 
 import dataclasses
 import os
