@@ -415,26 +415,39 @@ def test_a_dropped_object_lands_on_the_floor(objects_env, objects_fns):
     assert rest - 0.005 < z < rest + 0.02, f"{proxy} at z {z:.3f}, resting height {rest:.3f}"
 
 
-def test_a_rolled_sphere_on_the_plate_still_counts(objects_env, objects_fns):
-    """A sphere resting on the plate is on it whatever its orientation: its rotated bounding cube (up to sqrt(3) r
-    below its lowest point) must not make the "in receptacle" check fail."""
+@pytest.mark.parametrize("proxy", ["sphere", "capsule"])
+def test_a_rolled_object_on_the_plate_still_counts(objects_env, objects_fns, proxy):
+    """A sphere or a capsule lying on the plate is on it however it has rolled: its rotated bounding box (a
+    sphere's up to sqrt(3) r below its lowest point, a capsule's up to sqrt(2) r when rolled about its own axis)
+    must not make the "in receptacle" check fail; the same capsule tilted up on end is not lying on the plate."""
     env = objects_env
     reset, _, success, forward = objects_fns
     index = env.tasks.index("PnPStoveToCounter")
     state = next(
         s
         for s in (reset(jax.random.key(seed), index) for seed in range(200))
-        if objects.CATEGORIES[int(s.variant)].proxy == "sphere"
+        if objects.CATEGORIES[int(s.variant)].proxy == proxy
     )
-    radius = float(env.handles["category_sizes"][int(state.variant)][0])
+    radius, half_length = (float(x) for x in env.handles["category_sizes"][int(state.variant)][:2])
     plate = np.asarray(state.data.xpos[env.handles["bodies"]["plate"]])
-    qpos = _free_pos(env, state.data.qpos, "obj_sphere", (plate[0], plate[1], plate[2] + 0.006 + radius + 0.001))
-    adr = env.handles["free_qpos"]["obj_sphere"]
-    for angle in (0.0, 0.8):  # upright, then rolled 46 degrees about an oblique axis
-        axis = np.asarray([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    qpos = _free_pos(env, state.data.qpos, f"obj_{proxy}", (plate[0], plate[1], plate[2] + 0.006 + radius + 0.001))
+    adr = env.handles["free_qpos"][f"obj_{proxy}"]
+
+    def posed(angle, axis):
+        axis = np.asarray(axis) / np.linalg.norm(axis)
         quat = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
-        solved = forward(state, qpos.at[adr + 3 : adr + 7].set(jnp.asarray(quat, jnp.float32)))
-        assert bool(success(solved)), f"sphere rolled by {angle} rad not counted as on the plate"
+        return forward(state, qpos.at[adr + 3 : adr + 7].set(jnp.asarray(quat, jnp.float32)))
+
+    # a sphere: upright, then rolled 46 degrees about an oblique axis; a capsule (its geom lies along the body's x)
+    # lying along world x, then rolled 45 degrees about that axis
+    lying = {
+        "sphere": [posed(0.0, [1, 0, 0]), posed(0.8, [1, 1, 0])],
+        "capsule": [posed(0.0, [1, 0, 0]), posed(np.pi / 4, [1, 0, 0])],
+    }
+    for i, solved in enumerate(lying[proxy]):
+        assert bool(success(solved)), f"{proxy} pose {i} on the plate not counted"
+    if proxy == "capsule":  # on end at the same centre height, its lowest point half_length into the plate: not lying
+        assert half_length > 2 * 0.005 and not bool(success(posed(np.pi / 2, [0, 1, 0])))
 
 
 def _target(env, state):

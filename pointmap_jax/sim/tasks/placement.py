@@ -73,14 +73,19 @@ def _geom_corners(data, geom, local_half: jax.Array, aligned: jax.Array | bool =
 
 
 def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
-    """World corners [8, 3] of the active proxy's bounding box (capsules: radius across, radius + half-length along
-    z); a sphere's box is world-aligned."""
+    """World corners [8, 3] of the active proxy's bounding box: a box's own (oriented) box; for a sphere or a
+    capsule the exact world-aligned box, half-extents r + half_length * |axis| (axis: the capsule's local z in
+    the world; a sphere's half-length is 0)."""
     size = jnp.asarray(h["category_sizes"])[category]
     proxy = jnp.asarray(h["category_proxy"])[category]
-    half = jnp.where(proxy == PROXIES.index("box"), size, jnp.stack([size[0], size[0], size[0] + size[1]]))
-    # A sphere's extent does not turn with it: a rolled sphere's rotated bounding cube would reach up to
-    # sqrt(3) r below its lowest point and fail "resting on" checks it physically meets.
-    return _geom_corners(data, target_geom(h, category), half, aligned=proxy == PROXIES.index("sphere"))
+    geom = target_geom(h, category)
+    axis = data.geom_xmat[geom].reshape(3, 3)[:, 2]
+    # Round shapes' extents do not turn with their local frame: a rolled sphere's rotated bounding cube reaches up
+    # to sqrt(3) r below its lowest point, a capsule rolled about its own axis up to sqrt(2) r, and both then fail
+    # "resting on" checks they physically meet (a carrot released on the plate was not counted).
+    is_box = proxy == PROXIES.index("box")
+    half = jnp.where(is_box, size, size[0] + size[1] * jnp.abs(axis))
+    return _geom_corners(data, geom, half, aligned=~is_box)
 
 
 def body_pos(h: dict, data, body: str) -> jax.Array:
