@@ -19,6 +19,7 @@ from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks import placement as pl
+from tests.sim.mujoco_reference import depth_and_geom_ids
 
 SIZE = 48
 HALF_PI = math.pi / 2
@@ -277,20 +278,6 @@ def test_object_task_resets_settles_and_succeeds(objects_env, objects_fns, task)
         assert objects.CATEGORIES[int(state.variant)].name in instruction
 
 
-def _mujoco_depth_ids(model, data, camera):
-    """MuJoCo's OpenGL (EGL) z-depth [SIZE, SIZE] (m) and geom ids (-1: no geom) from an MJCF camera."""
-    renderer = mujoco.Renderer(model, SIZE, SIZE)
-    renderer.enable_depth_rendering()
-    renderer.update_scene(data, camera)
-    depth = renderer.render().copy()
-    renderer.disable_depth_rendering()
-    renderer.enable_segmentation_rendering()
-    renderer.update_scene(data, camera)
-    seg = renderer.render().copy()
-    renderer.close()
-    return depth, np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
-
-
 @pytest.mark.parametrize("task", ["OpenDrawer", "TurnOnStove"])
 def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
     """The observation of a kitchen state against MuJoCo's OpenGL renderer (EGL) of the same state
@@ -299,7 +286,7 @@ def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
     reset, _, observe, _ = fns
     state = reset(jax.random.key(3), env.tasks.index(task))
     obs = observe(state)
-    ref_depth, ref_ids = _mujoco_depth_ids(*env.to_mujoco(state), "panda_wrist")
+    ref_depth, ref_ids = depth_and_geom_ids(*env.to_mujoco(state), "panda_wrist", SIZE, SIZE)
     pos, rot, _ = env.camera_world_poses(env.pose_from_qpos(state))
     _, _, ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[2], rot[2], rig.FOVY_DEG["wrist"],
                        SIZE, SIZE, rgba=env.episode_rgba(state), geom_size=env.model(state).geom_size)  # fmt: skip
@@ -326,7 +313,7 @@ def _mujoco_view(env, state, cam_pos, cam_rot, fovy):
     data.qpos[:] = ref_data.qpos
     mujoco.mj_forward(model, data)
     np.testing.assert_allclose(data.cam_xmat[cam].reshape(3, 3), cam_rot, atol=1e-6)  # placed as asked
-    return _mujoco_depth_ids(model, data, "probe")
+    return depth_and_geom_ids(model, data, "probe", SIZE, SIZE)
 
 
 @pytest.mark.parametrize("pose", ["high_jitter", "unseen"])

@@ -9,6 +9,7 @@ import pytest
 
 from pointmap_jax.sim import make_env
 from pointmap_jax.sim.renderer import render
+from tests.sim.mujoco_reference import depth_and_geom_ids
 
 SIZE = 32
 VIEW = 96
@@ -62,12 +63,7 @@ def test_menagerie_silhouette_against_mujoco_renderer(env):
     mujoco.mju_mat2Quat(quat, (hand_rot.T @ np.stack([x, np.cross(z, x), z], 1)).ravel())
     model.cam_pos[cam], model.cam_quat[cam], model.cam_fovy[cam] = hand_rot.T @ (eye - data.xpos[hand]), quat, 60
     mujoco.mj_forward(model, data)
-    renderer = mujoco.Renderer(model, VIEW, VIEW)
-    renderer.enable_segmentation_rendering()
-    renderer.update_scene(data, cam)
-    seg = renderer.render().copy()
-    renderer.close()
-    ref = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+    _, ref = depth_and_geom_ids(model, data, cam, VIEW, VIEW)
     view = (env.scene, data.geom_xpos, data.geom_xmat, data.cam_xpos[cam], data.cam_xmat[cam].reshape(3, 3), 60.0)
     _, _, ids = render(*view, VIEW, VIEW)
     ids = np.asarray(ids)

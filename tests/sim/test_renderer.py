@@ -10,6 +10,7 @@ import pytest
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim.renderer import RenderScene, hull_planes, render
+from tests.sim.mujoco_reference import depth_and_geom_ids
 
 COUNTER_TOP = 0.92
 XML = f"""
@@ -49,25 +50,11 @@ def scene():
     return model, data
 
 
-def _mujoco_render(model, data, camera):
-    renderer = mujoco.Renderer(model, H, W)
-    renderer.enable_depth_rendering()
-    renderer.update_scene(data, camera)
-    depth = renderer.render().copy()
-    renderer.disable_depth_rendering()
-    renderer.enable_segmentation_rendering()
-    renderer.update_scene(data, camera)
-    seg = renderer.render().copy()
-    renderer.close()
-    ids = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
-    return depth, ids
-
-
 @pytest.mark.parametrize("camera", ["cam", "side"])
 def test_matches_mujoco_renderer(scene, camera):
     model, data = scene
     cam = model.camera(camera)
-    ref_depth, ref_ids = _mujoco_render(model, data, camera)
+    ref_depth, ref_ids = depth_and_geom_ids(model, data, camera, H, W)
     rgb, depth, ids = jax.jit(render, static_argnums=(0, 6, 7))(
         RenderScene.from_model(model), data.geom_xpos, data.geom_xmat, data.cam_xpos[cam.id],
         data.cam_xmat[cam.id].reshape(3, 3), float(model.cam_fovy[cam.id]), H, W,
@@ -101,7 +88,7 @@ def test_unprojected_depth_lands_on_the_counter_top(scene):
     assert top.sum() > 200
     assert np.abs(world[top][:, 2] - COUNTER_TOP).max() < 2e-3
     # the same with MuJoCo's own depth image: the pinhole convention matches MuJoCo's renderer
-    ref_depth, _ = _mujoco_render(model, data, "cam")
+    ref_depth, _ = depth_and_geom_ids(model, data, "cam", H, W)
     points, _ = geo.pointmap(jnp.asarray(ref_depth), jnp.asarray(k), cam_to_base, frame="base")
     world = np.asarray(geo.transform_points(geo.make_pose(jnp.asarray(data.xmat[base.id].reshape(3, 3)),
                                                           jnp.asarray(data.xpos[base.id])), points))  # fmt: skip
