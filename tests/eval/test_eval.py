@@ -60,17 +60,20 @@ def _check_video(episodes):
     the first frame's RGB row showing what the env observed at reset (up to H.264 loss)."""
     videos = [ep for ep in episodes if "video" in ep]
     assert sorted(ep["task"] for ep in videos) == sorted(TASKS.split(",")) and all(ep["seed"][3] == 0 for ep in videos)
-    env = rollout._env(tuple(TASKS.split(",")), 32, "unseen", "B")
+    tasks = TASKS.split(",")
+    env = rollout._env(tuple(tasks), 32, "unseen", "B")
+    # The evaluation's own batch (every task's 2 episodes, in its order) through its own compiled reset and
+    # observe (cached per env and shape): a batch of one would compile both again, for longer than the rollout.
+    keys = jnp.concatenate([seeds.episode_keys("eval", 0, task, range(2)) for task in tasks])
+    task_ids = jnp.asarray([env.tasks.index(task) for task in tasks for _ in range(2)], jnp.int32)
+    obs = rollout._batched_observe(env)(rollout._batched_reset(env, "none")(keys, task_ids))
     for ep in videos:
         reader = imageio_ffmpeg.read_frames(ep["video"])
         meta = next(reader)
         frames = [np.frombuffer(f, np.uint8).reshape(64, 96, 3) for f in reader]
         assert meta["size"] == (96, 64) and len(frames) == ep["steps"] + 1
-        key = seeds.episode_keys("eval", 0, ep["task"], [0])
-        # The evaluation's own compiled programs (cached per env): eager MJX here costs more than the rollout.
-        state = rollout._batched_reset(env, "none")(key, jnp.asarray([env.tasks.index(ep["task"])]))
-        obs = rollout._batched_observe(env)(state)
-        top = np.concatenate([np.asarray(obs["images"][c][0]) for c in env.cameras], axis=1)
+        i = 2 * tasks.index(ep["task"])  # the task's episode 0
+        top = np.concatenate([np.asarray(obs["images"][c][i]) for c in env.cameras], axis=1)
         assert np.abs(frames[0][:32].astype(float) - top).mean() < 12
         assert frames[0][32:].max() > 0  # the pointmap row is drawn
 
