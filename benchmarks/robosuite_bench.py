@@ -107,6 +107,7 @@ def run_kitchen(batch: int, size: int, repeats: int) -> dict:
     import jax
 
     from benchmarks.record import time_fn
+    from benchmarks.sim_bench import frames
     from pointmap_jax.sim.env import make_env
     from pointmap_jax.sim.tasks import TASKS
 
@@ -115,7 +116,8 @@ def run_kitchen(batch: int, size: int, repeats: int) -> dict:
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
     actions = 0.3 * jax.random.normal(jax.random.key(1), (batch, 7))
     step = jax.jit(jax.vmap(env.step))
-    step_observe = jax.jit(lambda s, a: jax.vmap(env.observe)(jax.vmap(env.step)(s, a))["depth"])
+    # RGB and depth both returned, as robosuite's camera observations hold both (XLA drops what is not returned)
+    step_observe = jax.jit(lambda s, a: frames(jax.vmap(env.observe)(jax.vmap(env.step)(s, a))))
     step_t = time_fn(step, state, actions, warmup=1, repeats=repeats)["median_s"]
     both_t = time_fn(step_observe, state, actions, warmup=1, repeats=repeats)["median_s"]
     return {"batch": batch, "steps_per_s": batch / step_t, "steps_per_s_with_rendering": batch / both_t}

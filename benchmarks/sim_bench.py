@@ -19,6 +19,11 @@ from pointmap_jax.sim.env import make_env
 from pointmap_jax.sim.tasks import TASKS
 
 
+def frames(obs: dict) -> tuple[dict, dict]:
+    """What a rendered observation delivers: every camera's RGB and depth."""
+    return obs["images"], obs["depth"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 64])
@@ -44,10 +49,11 @@ def main() -> None:
 
         return jax.lax.scan(body, state, actions)[0].data.qpos
 
-    observe = jax.jit(lambda s: jax.vmap(env.observe)(s)["depth"])
+    # RGB and depth both returned: XLA drops whatever a program does not return (the shading, with depth alone)
+    observe = jax.jit(lambda s: frames(jax.vmap(env.observe)(s)))
     # with --cull, the unculled render of the same states is timed too: the renderer's gain from one run
     unculled = dataclasses.replace(env, render_options=tuple((k, v) for k, v in env.render_options if k != "cull"))
-    observe_unculled = jax.jit(lambda s: jax.vmap(unculled.observe)(s)["depth"])
+    observe_unculled = jax.jit(lambda s: frames(jax.vmap(unculled.observe)(s)))
     rows = []
     for batch in args.batch:
         state = reset(jax.random.split(jax.random.key(0), batch))

@@ -65,19 +65,21 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
 
 def _counter_mask(env, scene, record, camera_poses, cam: str) -> np.ndarray:
     """Pixels of `cam` that see a counter-top face, from a geom-id render of the stored state."""
-    ids = _geom_ids(env, rig.CAMERAS.index(cam), scene["image_size"])(
-        env.tasks.index(scene["task"]), scene["variant"], np.asarray(scene["mount_pos"], np.float32),
-        scene["palette"], camera_poses, record["sim"]["qpos"], record["sim"]["qvel"],
+    ids = _geom_ids(env, scene["image_size"])(
+        rig.CAMERAS.index(cam), np.float32(rig.FOVY_DEG[cam]), env.tasks.index(scene["task"]), scene["variant"],
+        np.asarray(scene["mount_pos"], np.float32), scene["palette"], camera_poses, record["sim"]["qpos"],
+        record["sim"]["qvel"],
     )  # fmt: skip
     return np.isin(np.asarray(ids), [env.mj_model.geom(g).id for g in COUNTER_GEOMS])
 
 
 @functools.lru_cache
-def _geom_ids(env, i: int, size: int):
-    def ids(task, variant, mount_pos, palette, camera_poses, qpos, qvel):
+def _geom_ids(env, size: int):
+    """jit: the geom ids [size, size] camera `i` (traced, with its fovy: one program for every camera) sees."""
+
+    def ids(i, fovy, task, variant, mount_pos, palette, camera_poses, qpos, qvel):
         state = env.pose_from_qpos(env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel))
         pos, rot, _ = env.camera_world_poses(state)
-        fovy = rig.FOVY_DEG[rig.CAMERAS[i]]
         return render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[i], rot[i], fovy, size, size)[2]
 
     return jax.jit(ids)

@@ -60,9 +60,17 @@ def env():
     return make_env(FIXTURE_TASKS, camera_jitter="low", image_size=SIZE)
 
 
+def _committed(fn):
+    """jit(fn), called with every argument committed to the default device. jit compiles once per mix of committed
+    arrays (outputs of jitted calls) and uncommitted ones (made here, e.g. an action or camera poses): a step fed an
+    expert's action after one fed a literal compiled the 60 s objects-kitchen step twice."""
+    jitted, device = jax.jit(fn), jax.devices()[0]
+    return lambda *args: jitted(*jax.device_put(args, device))
+
+
 @pytest.fixture(scope="module")
 def fns(env):
-    return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.observe), jax.jit(env.success)
+    return _committed(env.reset), _committed(env.step), _committed(env.observe), _committed(env.success)
 
 
 @pytest.mark.parametrize("task", FIXTURE_TASKS)
@@ -205,7 +213,8 @@ def objects_env():
 @pytest.fixture(scope="module")
 def objects_fns(objects_env):
     env = objects_env
-    return jax.jit(env.reset), jax.jit(env.step), jax.jit(env.success), jax.jit(lambda s, q: with_qpos(env, s, q))
+    return (_committed(env.reset), _committed(env.step), _committed(env.success),
+            _committed(lambda s, q: with_qpos(env, s, q)))  # fmt: skip
 
 
 def with_qpos(env, state, qpos):
