@@ -174,12 +174,16 @@ class KitchenEnv:
             .at[self.arm.gripper_actuator]
             .set(self.arm.gripper_open)
         )
-        data = mjx.forward(model, data.replace(ctrl=ctrl))
         jitter = self.camera_jitter if camera_jitter is None else camera_jitter
         if jitter not in rig.JITTER:
             raise ValueError(f"camera_jitter must be one of {sorted(rig.JITTER)}, got {jitter!r}.")
         poses = rig.sample_third_person_poses(k_cam, jitter)
-        return state.replace(data=data, camera_poses=jnp.stack([poses[name] for name in rig.THIRD_PERSON]))
+        state = state.replace(data=data.replace(ctrl=ctrl),
+                              camera_poses=jnp.stack([poses[name] for name in rig.THIRD_PERSON]))  # fmt: skip
+        # Poses only, not mjx.forward: the experts, the controller and the observation read kinematics, and the
+        # first step's mjx.step runs the full forward itself (trajectories are bitwise the same), while a forward
+        # here compiled for almost as long as the step (13 of 17 s for the fixture kitchen's step on 2 CPU cores).
+        return self.pose_from_qpos(state)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         data = control_step(self.model(state), state.data, action, self.arm, self.controller)
