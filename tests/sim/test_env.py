@@ -2,6 +2,7 @@
 against RoboCasa's thresholds; the fixture state machines; the observation's calibration against the scene's
 known geometry; per-episode placement and palettes."""
 
+import functools
 import math
 
 import jax
@@ -155,12 +156,22 @@ def test_observed_depth_unprojects_onto_the_counter_top(env, fns):
     obs = observe(state)
     top_in_base = fx.COUNTER_TOP_M - rig.MOUNT_HEIGHT_M
     counter_ids = [env.mj_model.geom(g).id for g in ("counter_left", "counter_right", "counter_sink_front")]
-    pos, rot, _ = env.camera_world_poses(state)
-    for cam in ("agentview_left", "agentview_right"):
-        points, valid = geo.pointmap(obs["depth"][cam], obs["intrinsics"][cam], obs["cam_to_base"][cam], frame="base")
-        i = rig.CAMERAS.index(cam)
-        _, _, ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[i], rot[i], rig.FOVY_DEG[cam],
-                           SIZE, SIZE)  # fmt: skip
+    cams = ("agentview_left", "agentview_right")
+
+    @jax.jit  # one program: op by op, the poses, pointmaps and renders cost hundreds of small compiles
+    def views(state, obs):
+        pos, rot, _ = env.camera_world_poses(state)
+        out = {}
+        for cam in cams:
+            points, valid = geo.pointmap(obs["depth"][cam], obs["intrinsics"][cam], obs["cam_to_base"][cam],
+                                         frame="base")  # fmt: skip
+            i = rig.CAMERAS.index(cam)
+            ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[i], rot[i], rig.FOVY_DEG[cam],
+                         SIZE, SIZE)[2]  # fmt: skip
+            out[cam] = points, valid, ids
+        return out
+
+    for points, valid, ids in views(state, obs).values():
         top = np.isin(np.asarray(ids), counter_ids) & np.asarray(valid)
         # the top face only: not the slab's front face (world x = 0) or its sides at the sink cut-out
         world = np.asarray(points) + np.asarray(state.mount_pos)  # the base frame is the mount's, unrotated
@@ -296,15 +307,25 @@ def test_kitchen_render_matches_mujoco_renderer(env, fns, task):
     state = reset(jax.random.key(3), env.tasks.index(task))
     obs = observe(state)
     ref_depth, ref_ids = depth_and_geom_ids(*env.to_mujoco(state), "panda_wrist", SIZE, SIZE)
-    pos, rot, _ = env.camera_world_poses(env.pose_from_qpos(state))
-    _, _, ids = render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[2], rot[2], rig.FOVY_DEG["wrist"],
-                       SIZE, SIZE, rgba=env.episode_rgba(state), geom_size=env.model(state).geom_size)  # fmt: skip
-    ids = np.asarray(ids)
+    ids = np.asarray(_wrist_geom_ids(env)(state))
     assert (ids == ref_ids).mean() >= 0.98 and len(np.unique(ids[ids >= 0])) >= 3
     depth = np.asarray(obs["depth"]["wrist"])
     both = (ids >= 0) & (ref_ids >= 0) & (ids == ref_ids)
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
+@functools.lru_cache
+def _wrist_geom_ids(env):
+    """jit: the geom ids [SIZE, SIZE] the wrist camera sees in a state. (Run op by op, the camera poses and the
+    episode's model fields cost hundreds of small compiles.)"""
+
+    def ids(state):
+        pos, rot, _ = env.camera_world_poses(env.pose_from_qpos(state))
+        return render(env.scene, state.data.geom_xpos, state.data.geom_xmat, pos[2], rot[2], rig.FOVY_DEG["wrist"],
+                      SIZE, SIZE, rgba=env.episode_rgba(state), geom_size=env.model(state).geom_size)[2]  # fmt: skip
+
+    return jax.jit(ids)
 
 
 def _mujoco_view(env, state, cam_pos, cam_rot, fovy):

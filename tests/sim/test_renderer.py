@@ -102,9 +102,11 @@ def test_batched_render_of_arbitrary_poses(scene):
     rs = RenderScene.from_model(model)
     rot = data.cam_xmat[cam.id].reshape(3, 3)
     poses = jnp.asarray(np.stack([data.cam_xpos[cam.id] + off for off in ([0, 0, 0], [0.05, 0, 0], [0, -0.05, 0.02])]))
-    batched = jax.vmap(lambda p: render(rs, data.geom_xpos, data.geom_xmat, p, rot, 60.0, 32, 40))(poses)
+    # jitted: run op by op, the ray caster (and its vmap) costs hundreds of small compiles
+    one = jax.jit(lambda p: render(rs, data.geom_xpos, data.geom_xmat, p, rot, 60.0, 32, 40))
+    batched = jax.jit(jax.vmap(one))(poses)
     for i in range(3):
-        single = render(rs, data.geom_xpos, data.geom_xmat, poses[i], rot, 60.0, 32, 40)
+        single = one(poses[i])
         np.testing.assert_array_equal(np.asarray(batched[1][i]), np.asarray(single[1]))
     assert not np.array_equal(np.asarray(batched[1][0]), np.asarray(batched[1][1]))
 
