@@ -42,7 +42,7 @@ def main() -> None:
     identity = NormStats(
         np.zeros(8, np.float32), np.ones(8, np.float32), -np.ones(8, np.float32), np.ones(8, np.float32)
     )
-    policy = Policy(model, build_assets(config, {"state": identity, "actions": identity}))
+    policy = Policy(model, build_assets(config, {"state": identity, "actions": identity}), warmup=False)  # as eval.py
     words = WordHashTokenizer(config.model.max_token_len)
 
     def prompt_fn(text):

@@ -39,7 +39,7 @@ def load_policy(checkpoint: str, tokenizer: str | None = None):
     """A checkpoint step directory -> (serving.Policy, prompt_fn or None for `rollout.evaluate`)."""
     from pointmap_jax.serving.policy import Policy
 
-    policy = Policy.from_checkpoint(checkpoint, tokenizer=tokenizer)
+    policy = Policy.from_checkpoint(checkpoint, tokenizer=tokenizer, warmup=False)  # evaluate calls infer_batch only
     prompt_fn = None
     if policy.tokenizer is None:  # checkpoints from before tokenizer assets, trained without PaliGemma's: word ids
         from pointmap_jax.models.tokenizer import WordHashTokenizer

@@ -201,7 +201,9 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
             break
         chunk = jnp.zeros((n, config.execute_steps, 7))
         if kind == "model":
-            obs = jax.device_get(observe(state))
+            # committed, as for advance below: the `unseen` protocol's camera poses are made here, uncommitted,
+            # and would compile the observation a second time
+            obs = jax.device_get(observe(jax.device_put(state, device)))
             actions = np.zeros((n, config.execute_steps, 7), np.float32)
             requests = []
             for i in range(n) if batched else np.flatnonzero(live):

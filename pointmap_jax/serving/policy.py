@@ -56,9 +56,12 @@ class Policy:
         num_steps: int = 10,
         seed: int = 0,
         tokenizer: str | pathlib.Path | None = None,
+        warmup: bool = True,
     ) -> None:
         """model: a Pi0 or SmolVLA with loaded weights; assets: the checkpoint's assets
-        (`training.checkpoints.build_assets`)."""
+        (`training.checkpoints.build_assets`). warmup: compile the one-observation program (`infer`) now, so that
+        a server's first request does not wait for it; a batched evaluation, which only calls `infer_batch`,
+        passes False (it would compile a whole sampler at batch 1 that it never runs)."""
         self.assets = assets
         config = model.config
         self.config = config
@@ -89,7 +92,8 @@ class Policy:
             return nnx.merge(graphdef, params).sample_actions(rng, obs, num_steps=num_steps, noise=noise)
 
         self._sample = sample
-        self.infer(self.example_observation(), _warmup=True)  # compile before the first request
+        if warmup:
+            self.infer(self.example_observation(), _warmup=True)  # compile before the first request
 
     def reseed(self, seed: int) -> None:
         """Restarts the flow-matching noise stream at `seed`: the calls that follow draw what a fresh Policy

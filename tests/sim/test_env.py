@@ -114,7 +114,8 @@ def test_the_water_lever_holds_while_the_arm_holds_still(env, fns):
 
 
 def test_reset_places_the_robot_at_the_task_fixture(env, fns):
-    """The arm mount stands 0.20 m in front of the counter, aligned with the task's fixture (drawer: beside)."""
+    """The arm mount stands 0.20 m in front of the counter, aligned with the task's fixture (drawer: beside); the
+    reset's body, geom, site and camera poses are MuJoCo's forward kinematics of its qpos."""
     reset = fns[0]
     layout = env.spec.layout
     for task, fixture_y in (("TurnOnSinkFaucet", layout.sink_y), ("TurnOnMicrowave", layout.cooktop_y),
@@ -125,6 +126,10 @@ def test_reset_places_the_robot_at_the_task_fixture(env, fns):
     state = reset(jax.random.key(3), env.tasks.index("OpenDrawer"))
     base = np.asarray(state.data.xpos[env.arm.base_body])
     assert base[1] - layout.drawer_y == pytest.approx(layout.drawer_width / 2 + 0.30, abs=1e-5)
+    _, data = env.to_mujoco(state)  # MuJoCo's mj_forward of the episode's model and qpos
+    for field in ("xpos", "xmat", "geom_xpos", "geom_xmat", "site_xpos", "cam_xpos", "cam_xmat"):
+        want = getattr(data, field)
+        np.testing.assert_allclose(np.asarray(getattr(state.data, field)).reshape(want.shape), want, atol=1e-5)
 
 
 def test_microwave_and_coffee_state_machines(env, fns):
