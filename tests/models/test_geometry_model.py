@@ -85,9 +85,11 @@ def test_zero_pointmap_tower_reproduces_rgb_only_outputs(openpi_fixtures):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
 
 
+# The base-frame pointmap (the paper's frame ablation) is the EE-frame model without the EE subtraction: its
+# channels are checked in test_two_viewpoints_give_the_same_pointmap_channels[base], and the tower, fusion and
+# gradients it trains through are pointmap-ee-add's, so it is not compiled again here.
 PAPER_VARIANTS = [
     GeometryConfig("pointmap", frame="ee", fusion="add"),
-    GeometryConfig("pointmap", frame="base", fusion="add"),
     GeometryConfig("pointmap", frame="ee", fusion="concat"),
     GeometryConfig("pointmap", frame="ee", fusion="add", init="scratch"),
     GeometryConfig("plucker", fusion="add"),
