@@ -177,13 +177,16 @@ def _env(tasks: tuple[str, ...], image_size: int, style: str, instances: str) ->
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir):
+    device = jax.devices()[0]
+    # Committed to one device from the start, like the chunks' (advance's) outputs: the `unseen` protocol's camera
+    # poses are made in `_reset_batch`, uncommitted, and would compile the observation a second time.
     state, horizon, meta = _reset_batch(env, config, family_tasks)
+    state = jax.device_put(state, device)
     recorded = [i for i, m in enumerate(meta) if m["seed"][3] < config.videos]
     trajectories = [np.asarray(state.data.qpos)[recorded]]  # [chunk steps, recorded envs, nq] blocks
     kind = policy if isinstance(policy, str) else "model"
     batched = kind == "model" and hasattr(policy, "infer_batch")
     advance = _stepper(env, config.execute_steps)
-    device = jax.devices()[0]
     kind_index = jnp.int32(_KINDS.index(kind))
     observe = _batched_observe(env)
     n = state.task.shape[0]
@@ -201,9 +204,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
             break
         chunk = jnp.zeros((n, config.execute_steps, 7))
         if kind == "model":
-            # committed, as for advance below: the `unseen` protocol's camera poses are made here, uncommitted,
-            # and would compile the observation a second time
-            obs = jax.device_get(observe(jax.device_put(state, device)))
+            obs = jax.device_get(observe(state))
             actions = np.zeros((n, config.execute_steps, 7), np.float32)
             requests = []
             for i in range(n) if batched else np.flatnonzero(live):
