@@ -9,8 +9,10 @@ closing along world y), pitched by the waypoints' `pitch` (a fraction of a right
 1 points the fingers at the fixtures, +x), and turned by the waypoint's yaw.
 
 Pick-and-place experts grasp top-down across the object's narrow side, carry it clear of both supports and
-release it just above its destination (`_pick_and_place`). Door-opening experts hook the handle bar with one
-open finger's pad and pull it along the hinge arc (`_pull_open`).
+release it just above its destination (`_pick_and_place`); into a cabinet or the microwave, the grasp stays top-down
+and the hand pitches 45 degrees on the way up, in front of the opening (the enclosure's floor is out of reach with
+the fingers down). Door-opening experts hook the handle bar with one open finger's pad and pull it along the hinge
+arc (`_pull_open`).
 
 `EXPERTS[name](h, data, variant) -> Waypoints` is registered per task; `expert_action(env, state, expert)`
 returns (action, next ExpertState) for one env (vmap over a batch). Tasks without an expert are listed by
@@ -70,14 +72,14 @@ class Waypoints:
 MAX_WAYPOINTS = 24  # every task's list is padded to this length (an expert's frozen copy has a fixed shape)
 
 
-def waypoints(*points: tuple, pitch: float = 0.0, latch: tuple[int, ...] = ()) -> Waypoints:
-    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` tilts the fingers from down (0) to +x (1);
-    `latch`: indices of the waypoints on entering which the list is frozen."""
+def waypoints(*points: tuple, pitch=0.0, latch: tuple[int, ...] = ()) -> Waypoints:
+    """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` (one for all, or one per waypoint) tilts
+    the fingers from down (0) to +x (1); `latch`: indices of the waypoints on entering which the list is frozen."""
     points = [p if len(p) == 6 else (*p, 1.0) for p in points]
     pos, grip, yaw, tol, budget, speed = zip(*points, strict=True)
     return Waypoints(
         latch=jnp.asarray([i in latch for i in range(len(pos))]),
-        pitch=jnp.full(len(pos), float(pitch), jnp.float32),
+        pitch=jnp.broadcast_to(jnp.asarray(pitch, jnp.float32), (len(pos),)),
         speed=jnp.asarray(speed, jnp.float32),
         pos=jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]),
         grip=jnp.asarray(grip, jnp.float32),
@@ -437,37 +439,69 @@ def _pick_and_place(h, data, variant, *args, **kwargs):
     return _carry(obj, yaw, half, *args, **kwargs)
 
 
+def _tilted_lowest(h, variant, pitch: float):
+    """How far the target object's lowest point lies below its centre, m, when it was grasped top-down across its
+    narrow side (`_object_yaw`: a box's long local x, a capsule's axis along the hand's x) and the hand has then
+    pitched by `pitch` about the closing axis."""
+    angle = 0.5 * math.pi * pitch
+    size = jnp.asarray(h["category_sizes"])[variant]
+    proxy = jnp.asarray(h["category_proxy"])[variant]
+    box = size[0] * math.sin(angle) + size[2] * math.cos(angle)
+    capsule = size[1] * math.sin(angle) + size[0]  # (radius, half length of the segment)
+    return jnp.select([proxy == PROXIES.index("box"), proxy == PROXIES.index("capsule")], [box, capsule], size[0])
+
+
 def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15), pitch=0.0,
-           front_x=None):  # fmt: skip
+           front_x=None, place_pitch=None, tilted_lowest=None):  # fmt: skip
     """Grasp an object at `obj` (its centre, world; `half_height` above its bottom) with the hand at `yaw`
     (fingers down, or tilted towards +x by `pitch`), carry it at a clearance over both supports, lower until its
     bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away. source_top / dest_top: world z of
     the faces the object leaves and lands on (constants or fixture state, never the moving object, so the carry
     height stays put). With `front_x`, the object leaves and enters through the front of an enclosure (a
     cabinet, the microwave): out to x = front_x at its lift height, across at the destination's carry height,
-    and in."""
+    and in. With `place_pitch`, the hand turns to yaw 0 and pitches to it on that rise (an enclosure's floor is
+    out of reach with the fingers down), tilting the held object: `tilted_lowest` (its lowest point below its
+    centre then) sets its clearance and release height."""
     approach = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
     grasp = obj + GRASP_BELOW_CENTRE_M * approach
-    release_z = dest_top + RELEASE_GAP_M + half_height + (grasp - obj)[2]
-    dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), release_z[None]])
+    if place_pitch is None:
+        place_pitch, place_yaw, lowest, held = pitch, yaw, half_height, grasp - obj
+    else:
+        place_yaw, lowest = jnp.zeros_like(yaw), tilted_lowest
+        held = GRASP_BELOW_CENTRE_M * hand_rotation(place_pitch, place_yaw)[:, 2]  # the TCP from the object's centre
+    place_approach = hand_rotation(place_pitch, place_yaw)[:, 2]
+    dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), (dest_top + RELEASE_GAP_M + lowest)[None]]) + held
     if front_x is None:
         carry_z = jnp.maximum(source_top, dest_top) + CARRY_CLEARANCE_M + half_height
-        carry = [jnp.stack([obj[0], obj[1], carry_z]), jnp.stack([dest[0], dest[1], carry_z])]
+        carry = [
+            (jnp.stack([obj[0], obj[1], carry_z]), yaw, pitch),
+            (jnp.stack([dest[0], dest[1], carry_z]), yaw, pitch),
+        ]
     else:
         lift_z = source_top + ENCLOSURE_CLEARANCE_M + half_height
-        dest_carry_z = dest_top + ENCLOSURE_CLEARANCE_M + half_height
-        carry = [jnp.stack([obj[0], obj[1], lift_z]), jnp.stack([front_x, obj[1], lift_z]),
-                 jnp.stack([front_x, dest[1], dest_carry_z]), jnp.stack([dest[0], dest[1], dest_carry_z])]  # fmt: skip
-    return waypoints(
+        dest_carry_z = dest_top + ENCLOSURE_CLEARANCE_M + lowest + held[2]
+        carry = [(jnp.stack([obj[0], obj[1], lift_z]), yaw, pitch), (jnp.stack([front_x, obj[1], lift_z]), yaw, pitch),
+                 (jnp.stack([front_x, dest[1], dest_carry_z]), place_yaw, place_pitch),
+                 (jnp.stack([dest[0], dest[1], dest_carry_z]), place_yaw, place_pitch)]  # fmt: skip
+        if tilted_lowest is not None:
+            # Across at the lift height first, then up and tilted in front of the opening: a held object slipped
+            # out of the pads when the hand turned, pitched, rose 0.5 m and moved 0.4 m sideways in one waypoint
+            # (and rising first, over the object, runs the arm into an upper cabinet).
+            carry.insert(2, (jnp.stack([front_x, dest[1], lift_z]), yaw, pitch))
+    points = [
         (obj - 0.12 * approach, OPEN, yaw, 0.01 - 0.005 * (pitch > 0), 60),
         (grasp, OPEN, yaw, 0.005, 40, 0.4 - 0.15 * (pitch > 0)),  # a tilted descent drifts more sideways
         (grasp, CLOSE, yaw, 0.0, 12),
-        *[(p, CLOSE, yaw, 0.02, 60, CARRY_SPEED) for p in carry],
-        (dest, CLOSE, yaw, 0.008, 50, 0.3),
-        (dest, OPEN, yaw, 0.0, 10),
-        (dest - 0.10 * approach, OPEN, yaw, 0.02, 30, 0.3),  # slowly: fast pads dragged the object out
-        (dest + _v(*retreat), OPEN, yaw, 0.02, 40),
-        pitch=pitch,
+        *[(p, CLOSE, y, 0.02, 60, CARRY_SPEED) for p, y, _ in carry],
+        (dest, CLOSE, place_yaw, 0.008, 50, 0.3),
+        (dest, OPEN, place_yaw, 0.0, 10),
+        (dest - 0.10 * place_approach, OPEN, place_yaw, 0.02, 30, 0.3),  # slowly: fast pads dragged the object out
+        (dest + _v(*retreat), OPEN, place_yaw, 0.02, 40),
+    ]
+    pitches = [pitch] * 3 + [p for _, _, p in carry] + [place_pitch] * 4
+    return waypoints(
+        *points,
+        pitch=jnp.stack([jnp.asarray(p, jnp.float32) for p in pitches]),
         # Frozen on the descent (a pad that nudges the object must not send the hand after it, off the counter)
         # and again on closing: from then on the object moves with the hand, and targets computed from its
         # pose each step would chase themselves (a held object's yaw offset turned the hand round and round; its
@@ -482,11 +516,17 @@ def _enclosure_front(fixture: str) -> float:
     return front - 0.10
 
 
+def _tilted_in(h, variant) -> dict:
+    """`_carry`'s arguments for a counter object put into an enclosure: grasped top-down (a tilted descent pushed
+    objects across the counter) and pitched to ENCLOSURE_PITCH on the rise to the enclosure's floor."""
+    return {"place_pitch": ENCLOSURE_PITCH, "tilted_lowest": _tilted_lowest(h, variant, ENCLOSURE_PITCH)}
+
+
 @register("PnPCounterToCabinet")
 def _pnp_counter_to_cabinet(h, data, variant):
     dest = jnp.stack([fx.UPPER_FRONT_X + 0.12, pl.target_pos(h, data, variant)[1]])
     return _pick_and_place(h, data, variant, fx.COUNTER_TOP_M, dest, SHELL_FLOOR_Z, retreat=(-0.30, 0.0, 0.0),
-                           pitch=ENCLOSURE_PITCH, front_x=_enclosure_front("cabinet"))  # fmt: skip
+                           front_x=_enclosure_front("cabinet"), **_tilted_in(h, variant))  # fmt: skip
 
 
 @register("PnPCabinetToCounter")
@@ -500,7 +540,7 @@ def _pnp_cabinet_to_counter(h, data, variant):
 def _pnp_counter_to_microwave(h, data, variant):
     xy, top = _receptacle(h, data, "plate")
     return _pick_and_place(h, data, variant, fx.COUNTER_TOP_M, xy, top, retreat=(-0.30, 0.0, 0.0),
-                           pitch=ENCLOSURE_PITCH, front_x=_enclosure_front("microwave"))  # fmt: skip
+                           front_x=_enclosure_front("microwave"), **_tilted_in(h, variant))  # fmt: skip
 
 
 @register("PnPMicrowaveToCounter")
