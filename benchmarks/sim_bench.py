@@ -70,10 +70,6 @@ def main() -> None:
             "camera_frames_per_s": batch * len(env.cameras) / render_t["median_s"],
             "env_steps_per_s_with_rendering": batch / (step_t["median_s"] / args.steps + render_t["median_s"]),
         }
-        if args.cull:
-            unculled_s = time_fn(observe_unculled, state, warmup=1, repeats=args.repeats)["median_s"]
-            row |= {"render_median_s_unculled": unculled_s, "cull_speedup": unculled_s / render_t["median_s"]}
-            print(f"batch {batch:5d}: culling renders {row['cull_speedup']:.2f}x faster", flush=True)
         rows.append(row)
         print(
             f"batch {batch:5d}: {row['env_steps_per_s']:9.1f} env-steps/s, {row['camera_frames_per_s']:9.1f} "
@@ -83,7 +79,13 @@ def main() -> None:
         # Written after every batch size (each a new record holding the rows so far): compilation grows with
         # the batch, and a run cut off by a time limit keeps what it measured.
         payload = {"family": args.family, "rows": rows, "steps_per_call": args.steps, "render_options": options}
-        print(f"wrote {write_record('sim_bench', payload)}")
+        path = write_record("sim_bench", payload)
+        if args.cull:  # then the same record rewritten with the comparison (it compiles a second renderer)
+            unculled_s = time_fn(observe_unculled, state, warmup=1, repeats=args.repeats)["median_s"]
+            row |= {"render_median_s_unculled": unculled_s, "cull_speedup": unculled_s / render_t["median_s"]}
+            print(f"batch {batch:5d}: culling renders {row['cull_speedup']:.2f}x faster", flush=True)
+            write_record("sim_bench", payload, path)
+        print(f"wrote {path}")
 
 
 if __name__ == "__main__":
