@@ -470,7 +470,8 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
         place_yaw, lowest = jnp.zeros_like(yaw), tilted_lowest
         held = GRASP_BELOW_CENTRE_M * hand_rotation(place_pitch, place_yaw)[:, 2]  # the TCP from the object's centre
     place_approach = hand_rotation(place_pitch, place_yaw)[:, 2]
-    dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), (dest_top + RELEASE_GAP_M + lowest)[None]]) + held
+    release_z = jnp.asarray(dest_top + RELEASE_GAP_M + lowest, jnp.float32)  # every term may be a Python float
+    dest = jnp.concatenate([jnp.asarray(dest_xy, jnp.float32), release_z[None]]) + held
     if front_x is None:
         carry_z = jnp.maximum(source_top, dest_top) + CARRY_CLEARANCE_M + half_height
         carry = [
