@@ -459,12 +459,14 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
     the faces the object leaves and lands on (constants or fixture state, never the moving object, so the carry
     height stays put). With `front_x`, the object leaves and enters through the front of an enclosure (a
     cabinet, the microwave): out to x = front_x at its lift height, across at the destination's carry height,
-    and in. With `place_pitch`, the hand turns to yaw 0 and pitches to it on that rise (an enclosure's floor is
+    and in. With `place_pitch` (into an enclosure), the object goes across at its lift height instead, and the
+    hand turns to yaw 0 and pitches to `place_pitch` as it rises in front of the opening (the enclosure's floor is
     out of reach with the fingers down), tilting the held object: `tilted_lowest` (its lowest point below its
     centre then) sets its clearance and release height."""
     approach = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
     grasp = obj + GRASP_BELOW_CENTRE_M * approach
-    if place_pitch is None:
+    tilted_in = place_pitch is not None
+    if not tilted_in:
         place_pitch, place_yaw, lowest, held = pitch, yaw, half_height, grasp - obj
     else:
         place_yaw, lowest = jnp.zeros_like(yaw), tilted_lowest
@@ -484,7 +486,7 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
         carry = [(jnp.stack([obj[0], obj[1], lift_z]), yaw, pitch), (jnp.stack([front_x, obj[1], lift_z]), yaw, pitch),
                  (jnp.stack([front_x, dest[1], dest_carry_z]), place_yaw, place_pitch),
                  (jnp.stack([dest[0], dest[1], dest_carry_z]), place_yaw, place_pitch)]  # fmt: skip
-        if tilted_lowest is not None:
+        if tilted_in:
             # Across at the lift height first, then up and tilted in front of the opening: a held object slipped
             # out of the pads when the hand turned, pitched, rose 0.5 m and moved 0.4 m sideways in one waypoint
             # (and rising first, over the object, runs the arm into an upper cabinet).

@@ -15,7 +15,7 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
-from pointmap_jax.sim.experts import ExpertState, expert_action
+from pointmap_jax.sim.experts import ExpertState, _tilted_lowest, expert_action
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
@@ -379,6 +379,30 @@ def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose
     both = (ids >= 0) & (ids == ref_ids)
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
+def test_tilted_lowest_point_matches_the_rotated_object(objects_env):
+    """`_tilted_lowest` (the clearance of an object carried into an enclosure) against the object itself in float64:
+    a box's corners, a capsule's segment ends (less its radius) and a sphere, held with the long axis along the
+    hand's x and turned with the hand about the closing axis (world y) by pitch x 90 deg; the lowest point's
+    depth below the centre."""
+    h = objects_env.handles
+    for variant, category in enumerate(objects.CATEGORIES):
+        size = np.asarray(h["category_sizes"][variant], np.float64)
+        if category.proxy == "box":
+            points, radius = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size, 0.0
+        elif category.proxy == "capsule":
+            points, radius = np.array([[-size[1], 0.0, 0.0], [size[1], 0.0, 0.0]]), size[0]
+        else:
+            points, radius = np.zeros((1, 3)), size[0]
+        for pitch in (0.0, 0.5, 1.0):
+            angle = 0.5 * math.pi * pitch
+            about_y = np.array(
+                [[math.cos(angle), 0, math.sin(angle)], [0, 1, 0], [-math.sin(angle), 0, math.cos(angle)]]
+            )
+            expected = -((points @ about_y.T)[:, 2].min() - radius)
+            got = float(_tilted_lowest(h, variant, pitch))
+            assert got == pytest.approx(expected, abs=1e-6), f"{category.name} at pitch {pitch}"
 
 
 def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
