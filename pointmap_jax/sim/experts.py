@@ -452,14 +452,15 @@ def _tilted_lowest(h, variant, pitch: float):
 
 
 def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25, 0.0, 0.15), pitch=0.0,
-           front_x=None, place_pitch=None, tilted_lowest=None):  # fmt: skip
+           front_x=None, place_pitch=None, tilted_lowest=None, exit_z=None):  # fmt: skip
     """Grasp an object at `obj` (its centre, world; `half_height` above its bottom) with the hand at `yaw`
     (fingers down, or tilted towards +x by `pitch`), carry it at a clearance over both supports, lower until its
     bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away. source_top / dest_top: world z of
     the faces the object leaves and lands on (constants or fixture state, never the moving object, so the carry
     height stays put). With `front_x`, the object leaves and enters through the front of an enclosure (a
     cabinet, the microwave): out to x = front_x at its lift height, across at the destination's carry height,
-    and in. With `place_pitch` (into an enclosure), the object goes across at its lift height instead, and the
+    and in (with `exit_z`, down only to exit_z in front of the enclosure, then in and down together). With
+    `place_pitch` (into an enclosure), the object goes across at its lift height instead, and the
     hand turns to yaw 0 and pitches to `place_pitch` as it rises in front of the opening (the enclosure's floor is
     out of reach with the fingers down), tilting the held object: `tilted_lowest` (its lowest point below its
     centre then) sets its clearance and release height."""
@@ -483,8 +484,9 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
     else:
         lift_z = source_top + ENCLOSURE_CLEARANCE_M + half_height
         dest_carry_z = dest_top + ENCLOSURE_CLEARANCE_M + lowest + held[2]
+        exit_z = dest_carry_z if exit_z is None else jnp.maximum(exit_z, dest_carry_z)
         carry = [(jnp.stack([obj[0], obj[1], lift_z]), yaw, pitch), (jnp.stack([front_x, obj[1], lift_z]), yaw, pitch),
-                 (jnp.stack([front_x, dest[1], dest_carry_z]), place_yaw, place_pitch),
+                 (jnp.stack([front_x, dest[1], exit_z]), place_yaw, place_pitch),
                  (jnp.stack([dest[0], dest[1], dest_carry_z]), place_yaw, place_pitch)]  # fmt: skip
         if tilted_in:
             # Across at the lift height first, then up and tilted in front of the opening: a held object slipped
@@ -532,11 +534,19 @@ def _pnp_counter_to_cabinet(h, data, variant):
                            front_x=_enclosure_front("cabinet"), **_tilted_in(h, variant))  # fmt: skip
 
 
+# The arm stands 0.2 m in front of the counter below the cabinet: lowering the tilted hand to the counter right in
+# front of the cabinet (x 0.10-0.15 m) folded the elbow (joint 4) onto its limit about 0.16 m above the counter,
+# and every phase down there ran out its budget. The object comes down to this height in front of the cabinet
+# and goes on down and forward, to the middle of the counter under the cabinet (clear of the distractor behind).
+CABINET_EXIT_Z_M = fx.UPPER_BOTTOM_M - 0.14
+CABINET_TO_COUNTER_X_M = 0.30
+
+
 @register("PnPCabinetToCounter")
 def _pnp_cabinet_to_counter(h, data, variant):
-    dest = jnp.stack([0.10, pl.target_pos(h, data, variant)[1]])
+    dest = jnp.stack([CABINET_TO_COUNTER_X_M, pl.target_pos(h, data, variant)[1]])
     return _pick_and_place(h, data, variant, SHELL_FLOOR_Z, dest, fx.COUNTER_TOP_M, pitch=ENCLOSURE_PITCH,
-                           front_x=_enclosure_front("cabinet"))  # fmt: skip
+                           front_x=_enclosure_front("cabinet"), exit_z=CABINET_EXIT_Z_M)  # fmt: skip
 
 
 @register("PnPCounterToMicrowave")
@@ -666,8 +676,13 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     error = w.pos[k] - ee
     target_rot = hand_rotation(w.pitch[k], w.yaw[k])
     rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
+    # The position step keeps its direction (scaled so that no axis exceeds the speed): clipping each axis on its
+    # own sent the hand off a diagonal approach line, its unsaturated axes done first (a tilted descent onto a box
+    # came 4-6 mm off the line across the fingers and a pad landed on the box's top edge).
+    step = error / env.controller.pos_scale
+    step = step * jnp.minimum(1.0, w.speed[k] / jnp.maximum(jnp.max(jnp.abs(step)), 1e-9))
     action = jnp.concatenate([
-        jnp.clip(error / env.controller.pos_scale, -w.speed[k], w.speed[k]),
+        step,
         jnp.clip(rot_error / env.controller.rot_scale, -w.speed[k], w.speed[k]),
         w.grip[k][None],
     ])  # fmt: skip
