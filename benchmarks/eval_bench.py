@@ -7,12 +7,18 @@ Each protocol is one `pointmap_jax.eval.rollout.evaluate` call (all tasks of a k
 The first call of each env configuration includes compilation; `compile_included` says so, and the protocol
 is then run a second time when `--repeat` is given to report the warm wall time. Also runs under the
 training distribution (seen palettes, instance split A) with `--train-dist`.
+The persistent compilation cache is on (`pointmap_jax.runtime`): a protocol run after another, or a second call
+on the same machine, loads the compiled rollout programs instead of compiling them again (`cache_dir` in the
+record).
 """
 
 import argparse
 import time
 
+import jax
+
 from benchmarks.record import write_record
+from pointmap_jax import runtime
 from pointmap_jax.eval import rollout, tables
 
 
@@ -23,11 +29,14 @@ def main() -> None:
     parser.add_argument("--cameras", nargs="+", default=["fixed", "randomized", "unseen"])
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--repeat", action="store_true", help="run each protocol twice, report the warm time")
+    parser.add_argument("--train-dist", action="store_true", help="seen palettes and instance split A (training)")
     args = parser.parse_args()
+    runtime.setup()
     tasks = tables.resolve_tasks(args.tasks)
     runs = []
     for cameras in args.cameras:
-        config = rollout.EvalConfig(tasks=tasks, episodes=args.episodes, cameras=cameras, image_size=args.image_size)
+        config = rollout.EvalConfig(tasks=tasks, episodes=args.episodes, cameras=cameras, image_size=args.image_size,
+                                    **({"style": "seen", "instances": "A"} if args.train_dist else {}))  # fmt: skip
         timings = []
         for _ in range(2 if args.repeat else 1):
             start = time.perf_counter()
@@ -44,6 +53,7 @@ def main() -> None:
         # One record per protocol, written as soon as it finishes, so a run cut off by a time limit keeps
         # the protocols it completed.
         path = write_record("eval_bench", {"policy": "expert", "style": config.style, "instances": config.instances,
+                                           "cache_dir": jax.config.jax_compilation_cache_dir,
                                            "runs": runs[-1:]})  # fmt: skip
         print(f"wrote {path}", flush=True)
 

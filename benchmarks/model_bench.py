@@ -28,7 +28,7 @@ from pointmap_jax.models import flops, policies
 from pointmap_jax.models.attention import ATTENTION
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0Config
+from pointmap_jax.models.pi0 import Pi0Config, preprocess_observation
 from pointmap_jax.models.smolvla import SmolVLAConfig
 from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig, make_optimizer
 from pointmap_jax.training.train_step import init_train_state, make_train_step
@@ -58,7 +58,7 @@ def _analytic(config: policies.ModelConfig) -> bool:
     return policies.kind(config) == "pi0"
 
 
-def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repeats: int) -> dict:
+def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repeats: int, breakdown: bool = False) -> dict:
     model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
     params = jax.tree.map(lambda x: x.astype(jnp.bfloat16), params)
@@ -70,8 +70,34 @@ def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repe
 
     timing = time_fn(sample, params, obs, jax.random.key(2), warmup=3, repeats=repeats)
     count = flops.sample_flops(config, batch, num_steps) if _analytic(config) else None
+    row = {"batch": batch, "num_steps": num_steps, **timing, "flops": count}
+    if breakdown and _analytic(config):
+        parts = _latency_breakdown(config, graphdef, params, obs, repeats)
+        if num_steps > 1:
+            parts["denoise_step_s"] = (timing["median_s"] - parts["one_step_sample_median_s"]) / (num_steps - 1)
+        row["breakdown"] = parts
     del params, model
-    return {"batch": batch, "num_steps": num_steps, **timing, "flops": count}
+    return row
+
+
+def _latency_breakdown(config, graphdef, params, obs, repeats: int) -> dict:
+    """Where one sample_actions call goes: the prefix alone (preprocessing, both towers, the LLM pass that fills
+    the KV cache) and a 1-step sample; bench_latency takes one denoising step from the 1-step and N-step programs'
+    difference."""
+
+    @jax.jit
+    def prefix(params, obs, rng):
+        model = nnx.merge(graphdef, params)
+        obs = preprocess_observation(obs, config.image_keys, config.image_resolution)
+        return model.prefill(obs, rng)
+
+    @jax.jit
+    def one_step(params, obs, rng):
+        return nnx.merge(graphdef, params).sample_actions(rng, obs, num_steps=1)
+
+    prefix_s = time_fn(prefix, params, obs, jax.random.key(2), warmup=3, repeats=repeats)["median_s"]
+    one_step_s = time_fn(one_step, params, obs, jax.random.key(2), warmup=3, repeats=repeats)["median_s"]
+    return {"prefix_median_s": prefix_s, "one_step_sample_median_s": one_step_s}
 
 
 def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, peak_flops: float) -> dict:
@@ -132,6 +158,7 @@ def main() -> None:
     )
     parser.add_argument("--attention", default="einsum", choices=ATTENTION, help="attention kernel (Pi0Config)")
     parser.add_argument("--skip-train", action="store_true")
+    parser.add_argument("--breakdown", action="store_true", help="also time the prefix alone and a 1-step sample")
     parser.add_argument("--tiny", action="store_true", help="tiny dummy variants: a CPU smoke run of this script")
     args = parser.parse_args()
 
@@ -153,9 +180,11 @@ def main() -> None:
         geometry = GeometryConfig(kind, fusion="concat" if kind == "pointcloud" else "add")
         config = dataclasses.replace(base, geometry=geometry)
         row = {"geometry": dataclasses.asdict(geometry)}
-        row["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats)
+        row["latency"] = bench_latency(config, args.latency_batch, args.num_steps, args.repeats, args.breakdown)
         print(f"[{kind}] sample_actions batch {args.latency_batch}, {args.num_steps} steps: "
               f"{row['latency']['median_s'] * 1e3:.1f} ms (median of {args.repeats})", flush=True)  # fmt: skip
+        if "breakdown" in row["latency"]:
+            print(f"[{kind}] breakdown (s): {row['latency']['breakdown']}", flush=True)
         record["kinds"][kind] = row
         path = write_record("model_bench", record, path)  # rewritten after each result: partial runs keep them
         if not args.skip_train:
