@@ -58,7 +58,9 @@ def _analytic(config: policies.ModelConfig) -> bool:
     return policies.kind(config) == "pi0"
 
 
-def bench_latency(config: policies.ModelConfig, batch: int, num_steps: int, repeats: int, breakdown: bool = False) -> dict:
+def bench_latency(
+    config: policies.ModelConfig, batch: int, num_steps: int, repeats: int, breakdown: bool = False
+) -> dict:
     model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
     params = jax.tree.map(lambda x: x.astype(jnp.bfloat16), params)
