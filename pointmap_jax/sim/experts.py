@@ -662,6 +662,15 @@ class ExpertState:
                    is_frozen=jnp.zeros((), bool))  # fmt: skip
 
 
+def position_step(error: jax.Array, pos_scale: float, speed: jax.Array) -> jax.Array:
+    """The action's position part [3] for a TCP position error [3] (m, base frame): error / pos_scale, scaled down
+    as a whole so that no axis exceeds `speed`. It keeps its direction: clipping each axis on its own sent the
+    hand off a diagonal approach line, its unsaturated axes done first (a tilted descent onto a box came 4-6 mm off
+    the line across the fingers and a pad landed on the box's top edge); the arrival time is the same."""
+    step = error / pos_scale
+    return step * jnp.minimum(1.0, speed / jnp.maximum(jnp.max(jnp.abs(step)), 1e-9))
+
+
 def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertState]:
     """One 7-D action towards the active waypoint; advances the phase on arrival or when its budget runs out.
     Waypoints are recomputed from the state every step (e.g. a handle that moves with its door) until a
@@ -676,13 +685,8 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     error = w.pos[k] - ee
     target_rot = hand_rotation(w.pitch[k], w.yaw[k])
     rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
-    # The position step keeps its direction (scaled so that no axis exceeds the speed): clipping each axis on its
-    # own sent the hand off a diagonal approach line, its unsaturated axes done first (a tilted descent onto a box
-    # came 4-6 mm off the line across the fingers and a pad landed on the box's top edge).
-    step = error / env.controller.pos_scale
-    step = step * jnp.minimum(1.0, w.speed[k] / jnp.maximum(jnp.max(jnp.abs(step)), 1e-9))
     action = jnp.concatenate([
-        step,
+        position_step(error, env.controller.pos_scale, w.speed[k]),
         jnp.clip(rot_error / env.controller.rot_scale, -w.speed[k], w.speed[k]),
         w.grip[k][None],
     ])  # fmt: skip

@@ -15,7 +15,7 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
-from pointmap_jax.sim.experts import ExpertState, _tilted_lowest, expert_action
+from pointmap_jax.sim.experts import ExpertState, _tilted_lowest, expert_action, position_step
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
@@ -379,6 +379,21 @@ def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose
     both = (ids >= 0) & (ids == ref_ids)
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
+def test_position_step_keeps_its_direction():
+    """The expert's position action against float64: parallel to the error, the largest axis at the speed when
+    the error is larger than one step, the error itself (over the action scale) when it is smaller; per-axis
+    clipping would turn the first case off the line."""
+    rng = np.random.default_rng(0)
+    scale = 0.05
+    for error, speed in [(rng.normal(0, 0.1, 3), 0.25) for _ in range(20)] + [(np.array([0.3, -0.02, 0.0]), 0.4)]:
+        got = np.asarray(position_step(jnp.asarray(error, jnp.float32), scale, jnp.float32(speed)), np.float64)
+        wanted = error / scale * min(1.0, speed / np.abs(error / scale).max())
+        np.testing.assert_allclose(got, wanted, rtol=1e-5, atol=1e-7)
+        assert np.linalg.norm(np.cross(got, error)) < 1e-5 * np.linalg.norm(got) * np.linalg.norm(error)
+    small = np.array([0.001, -0.002, 0.0005])
+    np.testing.assert_allclose(np.asarray(position_step(jnp.asarray(small), scale, 0.25)), small / scale, rtol=1e-6)
 
 
 def test_tilted_lowest_point_matches_the_rotated_object(objects_env):
