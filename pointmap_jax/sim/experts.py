@@ -69,7 +69,7 @@ class Waypoints:
     latch: jax.Array  # [K] bool: on entering this waypoint, freeze the list as computed then (see expert_action)
 
 
-MAX_WAYPOINTS = 24  # every task's list is padded to this length (an expert's frozen copy has a fixed shape)
+MAX_WAYPOINTS = 32  # every task's list is padded to this length (an expert's frozen copy has a fixed shape)
 
 
 def waypoints(*points: tuple, pitch=0.0, latch: tuple[int, ...] = ()) -> Waypoints:

@@ -15,7 +15,7 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
-from pointmap_jax.sim.experts import ExpertState, _tilted_lowest, expert_action, position_step
+from pointmap_jax.sim.experts import MAX_WAYPOINTS, ExpertState, _tilted_lowest, expert_action, position_step
 from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
@@ -379,6 +379,18 @@ def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose
     both = (ids >= 0) & (ids == ref_ids)
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 1e-3 and (err < 0.01).mean() >= 0.98
+
+
+@pytest.mark.parametrize("family", ["kitchen", "kitchen_objects"])
+def test_every_expert_fits_the_waypoint_width(family, request):
+    """Every task's expert, traced (not compiled) on its family's kitchen, fits MAX_WAYPOINTS: a longer list
+    raises only when that task's kitchen first runs its expert (OpenDoubleDoor's 32 waypoints once did, in the
+    evaluation of the fixture kitchen, which no other test runs)."""
+    env = request.getfixturevalue("env" if family == "kitchen" else "objects_env")
+    # The task index is traced, so the experts' switch traces every task's branch (and its length check).
+    state = jax.eval_shape(lambda k, i: env.reset(k, i), jax.random.key(0), jnp.int32(0))
+    action, nxt = jax.eval_shape(lambda s: expert_action(env, s, ExpertState.init()), state)
+    assert action.shape == (7,) and nxt.frozen.pos.shape == (MAX_WAYPOINTS, 3)
 
 
 def test_position_step_keeps_its_direction():
