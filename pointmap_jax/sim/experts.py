@@ -67,18 +67,21 @@ class Waypoints:
     tol: jax.Array  # [K] m
     budget: jax.Array  # [K] control steps before moving on regardless
     latch: jax.Array  # [K] bool: on entering this waypoint, freeze the list as computed then (see expert_action)
+    straight: jax.Array  # [K] bool: the position step keeps its direction (`position_step`), else each axis clips
 
 
 MAX_WAYPOINTS = 32  # every task's list is padded to this length (an expert's frozen copy has a fixed shape)
 
 
-def waypoints(*points: tuple, pitch=0.0, latch: tuple[int, ...] = ()) -> Waypoints:
+def waypoints(*points: tuple, pitch=0.0, latch: tuple[int, ...] = (), straight: bool = False) -> Waypoints:
     """From (pos [3], grip, yaw, tol, budget[, speed]) tuples; `pitch` (one for all, or one per waypoint) tilts
-    the fingers from down (0) to +x (1); `latch`: indices of the waypoints on entering which the list is frozen."""
+    the fingers from down (0) to +x (1); `latch`: indices of the waypoints on entering which the list is frozen;
+    `straight`: the hand moves along straight lines between them (see `position_step`)."""
     points = [p if len(p) == 6 else (*p, 1.0) for p in points]
     pos, grip, yaw, tol, budget, speed = zip(*points, strict=True)
     return Waypoints(
         latch=jnp.asarray([i in latch for i in range(len(pos))]),
+        straight=jnp.full((len(pos),), straight),
         pitch=jnp.broadcast_to(jnp.asarray(pitch, jnp.float32), (len(pos),)),
         speed=jnp.asarray(speed, jnp.float32),
         pos=jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]),
@@ -512,6 +515,7 @@ def _carry(obj, yaw, half_height, source_top, dest_xy, dest_top, retreat=(-0.25,
         # pose each step would chase themselves (a held object's yaw offset turned the hand round and round; its
         # y offset walked the carry out past the cabinet's side wall).
         latch=(1, 2),
+        straight=True,
     )
 
 
@@ -657,7 +661,8 @@ class ExpertState:
     def init(cls) -> "ExpertState":
         zeros = lambda *shape, dtype=jnp.float32: jnp.zeros((MAX_WAYPOINTS, *shape), dtype)
         frozen = Waypoints(pos=zeros(3), grip=zeros(), yaw=zeros(), pitch=zeros(), speed=zeros(), tol=zeros(),
-                           budget=zeros(dtype=jnp.int32), latch=zeros(dtype=bool))  # fmt: skip
+                           budget=zeros(dtype=jnp.int32), latch=zeros(dtype=bool),
+                           straight=zeros(dtype=bool))  # fmt: skip
         return cls(phase=jnp.zeros((), jnp.int32), timer=jnp.zeros((), jnp.int32), frozen=frozen,
                    is_frozen=jnp.zeros((), bool))  # fmt: skip
 
@@ -666,7 +671,9 @@ def position_step(error: jax.Array, pos_scale: float, speed: jax.Array) -> jax.A
     """The action's position part [3] for a TCP position error [3] (m, base frame): error / pos_scale, scaled down
     as a whole so that no axis exceeds `speed`. It keeps its direction: clipping each axis on its own sent the
     hand off a diagonal approach line, its unsaturated axes done first (a tilted descent onto a box came 4-6 mm off
-    the line across the fingers and a pad landed on the box's top edge); the arrival time is the same."""
+    the line across the fingers and a pad landed on the box's top edge); the arrival time is the same. The carries
+    (`_carry`) move straight; the fixture experts keep the per-axis clip they were tuned with (pushing a single
+    door closed along straight lines succeeded in 3 of 8 CPU episodes against 8 of 8)."""
     step = error / pos_scale
     return step * jnp.minimum(1.0, speed / jnp.maximum(jnp.max(jnp.abs(step)), 1e-9))
 
@@ -686,7 +693,8 @@ def expert_action(env, state, expert: ExpertState) -> tuple[jax.Array, ExpertSta
     target_rot = hand_rotation(w.pitch[k], w.yaw[k])
     rot_error = mat_to_axis_angle(target_rot @ ee_rot.T)
     action = jnp.concatenate([
-        position_step(error, env.controller.pos_scale, w.speed[k]),
+        jnp.where(w.straight[k], position_step(error, env.controller.pos_scale, w.speed[k]),
+                  jnp.clip(error / env.controller.pos_scale, -w.speed[k], w.speed[k])),
         jnp.clip(rot_error / env.controller.rot_scale, -w.speed[k], w.speed[k]),
         w.grip[k][None],
     ])  # fmt: skip
