@@ -1,7 +1,7 @@
 """Full-size pi0.5 (or pi0, SmolVLA) on one accelerator: sample_actions latency and training-step time / MFU.
 
     python -m benchmarks.model_bench [--batch 32] [--latency-batch 1] [--num-steps 10] [--repeats 10]
-        [--config pi05|pi0|smolvla] [--geometry none pointmap plucker ...] [--peak-tflops 989]
+        [--config pi05|pi0|smolvla] [--geometry none pointmap plucker ...] [--peak-tflops 989] [--breakdown]
 
 Randomly initialised weights (timing does not depend on their values), 3 cameras at 224 x 224, bf16
 compute with float32 master weights, AdamW, remat `nothing_saveable`. Inference uses bf16 weights, as
@@ -12,6 +12,8 @@ rows carry no FLOPs or MFU (XLA's cost analysis counts a scanned layer once: it 
 2026-12-17 that carry `flops_source: xla_cost_analysis` undercount for that reason).
 Each `--geometry` kind (RGB-only `none`, the pointmap tower, the baselines) is measured in the same run.
 Geometry inputs are computed inside the jitted call from depth, K and cam_to_base, as in training.
+`--breakdown` (pi0 / pi0.5) also times the prefix alone (both towers and the LLM pass that fills the KV cache) and a
+1-step sample; one denoising step is the N-step and 1-step programs' difference over N - 1.
 """
 
 import argparse
