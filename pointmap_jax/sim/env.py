@@ -111,6 +111,7 @@ class KitchenEnv:
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
     anchors: np.ndarray  # [n_tasks, max_variants, 3] arm-mount world position per (task, variant)
     render_options: tuple = ()  # (name, value) keyword pairs for `renderer.render` (tiling, culling)
+    contact_dims: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))  # [ncon] condims
 
     cameras = rig.CAMERAS
 
@@ -189,6 +190,19 @@ class KitchenEnv:
         data = control_step(self.model(state), state.data, action, self.arm, self.controller)
         flags = update_flags(self.handles, data, state.flags)
         return state.replace(data=data, flags=flags, steps=state.steps + 1)
+
+    def contact_headroom(self, state: EnvState) -> jax.Array:
+        """How many more contacts could penetrate before the kitchen's contact limit (`MAX_CONTACT_POINTS`, per
+        condim group) might drop one, at the last substep of `state` (int32 []; an untruncated group counts
+        as unlimited). At 0 every kept contact of some group penetrates: the physics may have lost one."""
+        limit = int(self.mj_model.numeric("max_contact_points").data[0])
+        dist = state.data._impl.contact.dist  # MJX keeps the contact list in its JAX implementation's data
+        room = jnp.iinfo(jnp.int32).max
+        for dim in np.unique(self.contact_dims):
+            slots = np.flatnonzero(self.contact_dims == dim)
+            if slots.size == limit:  # truncated (a group of exactly `limit` contacts is treated as truncated too)
+                room = jnp.minimum(room, limit - jnp.sum(dist[..., slots] < 0, -1))
+        return jnp.asarray(room, jnp.int32)
 
     def success(self, state: EnvState) -> jax.Array:
         checks = [lambda d, v, f, t=t: jnp.asarray(TASKS[t].success(self.handles, d, v, f), bool) for t in self.tasks]
@@ -341,4 +355,5 @@ def make_env(
         scene=RenderScene.from_model(model), handles=_handles(model, spec, instances),
         palettes=palette_rgba(model, spec),
         anchors=anchors, render_options=tuple(sorted((render_options or {}).items())),
+        contact_dims=np.asarray(mjx.make_data(model)._impl.contact.dim, np.int32),
     )  # fmt: skip

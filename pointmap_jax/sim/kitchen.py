@@ -14,7 +14,9 @@ Contact budget (MJX tests every listed pair on every substep; there is no broadp
 lists 38 pairs (2 fingertips x 19 interactive parts: drawer front and handle, 4 door panels and their handles
 (3 cabinet doors, the microwave's), 3 buttons, 4 knob grips, lever, spout); the objects kitchen adds the
 free objects for 136 (target proxies x every support and receptacle, shells x the supports their tasks use,
-fingertips x object geoms). Robot links and fixture bodies never collide with each other.
+fingertips x object geoms). Robot links and fixture bodies never collide with each other. MJX builds and solves
+a constraint row for every contact of every pair (4 per box pair) on every substep, touching or not, so each
+kitchen keeps only its most penetrating contacts (`MAX_CONTACT_POINTS`).
 
 Palettes stand in for RoboCasa's styles: each gives every surface class (counter, cabinet, wall, floor, ...)
 a colour; the last two are held out (`UNSEEN_PALETTES`) for unseen-style evaluation.
@@ -35,6 +37,12 @@ STAND_OFF_M = 0.20
 DRAWER_STAND_OFF_M = 0.30
 DRAWER_SIDE_GAP_M = 0.30
 FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
+# MJX's `max_contact_points` per kitchen (fixtures only / with objects): each condim group of contacts keeps its N
+# most penetrating. A contact that does not penetrate (distance >= its margin, 0 here) gets an all-zero constraint
+# row, so while fewer than N penetrate the physics is that of keeping them all (up to summation order). Along the
+# experts' rollouts at most MAX_PENETRATING_SEEN contacts of a group penetrated at once (condim 3: resting objects
+# and the pads on a fixture); `contact_limit_reached` tells when a state comes near the limit.
+MAX_CONTACT_POINTS = {False: 32, True: 64}
 
 # Per palette, the hex colour of each surface class, in _PALETTE_CLASSES order.
 _PALETTE_CLASSES = ("counter", "cabinet", "wall", "floor", "appliance", "appliance_dark", "metal", "handle")
@@ -159,6 +167,7 @@ def build_kitchen(
   </worldbody>
   {contact_pairs(pairs, frozenset(grasp), frozenset(rolling))}
   {robot.actuators}
+  <custom><numeric name="max_contact_points" data="{MAX_CONTACT_POINTS[objects]}"/></custom>
 </mujoco>"""
     return KitchenSpec(xml=xml, surface=dict(m.surface), roles={k: list(v) for k, v in m.roles.items()}, layout=layout)
 

@@ -2,6 +2,7 @@
 against RoboCasa's thresholds; the fixture state machines; the observation's calibration against the scene's
 known geometry; per-episode placement and palettes."""
 
+import dataclasses
 import functools
 import math
 
@@ -10,13 +11,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
 from pointmap_jax.sim.experts import MAX_WAYPOINTS, ExpertState, _tilted_lowest, expert_action, position_step
-from pointmap_jax.sim.kitchen import SEEN_PALETTES, UNSEEN_PALETTES
+from pointmap_jax.sim.kitchen import MAX_CONTACT_POINTS, SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks import placement as pl
@@ -432,11 +434,11 @@ def test_tilted_lowest_point_matches_the_rotated_object(objects_env):
             assert got == pytest.approx(expected, abs=1e-6), f"{category.name} at pitch {pitch}"
 
 
-def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
-    """The top-down grasp of the pick-and-place experts holds a box, a sphere and a capsule: closed on the object
-    at rest, the fingers stop at its width (no deep pad penetration), and after the lift the object has risen
-    with the hand and still sits between the pads. Guards the grasp physics: stiff pad contacts, the gripper's
-    squeeze force and the controller's smooth joint-target ramp (a step change jerked objects out)."""
+@pytest.fixture(scope="module")
+def lifted(objects_env, objects_fns):
+    """Per proxy kind (tofu: box, orange: sphere, carrot: capsule), the first PnPCounterToSink episode of that
+    category run with its expert to the end of the lift: (state, object start position, finger opening when
+    the grasp closed)."""
     env = objects_env
     reset, step, _, _ = objects_fns
     h = env.handles
@@ -450,8 +452,9 @@ def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
             by_category.setdefault(name, state)
         if len(by_category) == 3:
             break
+    out = {}
     for category, state in by_category.items():
-        variant, expert = int(state.variant), ExpertState.init()
+        expert = ExpertState.init()
         start = np.asarray(_target(env, state))
         finger_at_close = None
         for _ in range(90):
@@ -461,12 +464,51 @@ def test_expert_grasp_lifts_each_proxy_kind(objects_env, objects_fns):
                 finger_at_close = float(state.data.qpos[h["qpos"]["finger"]])
             if int(expert.phase) >= 4:
                 break
+        out[category] = (state, start, finger_at_close)
+    return out
+
+
+def test_expert_grasp_lifts_each_proxy_kind(objects_env, lifted):
+    """The top-down grasp of the pick-and-place experts holds a box, a sphere and a capsule: closed on the object
+    at rest, the fingers stop at its width (no deep pad penetration), and after the lift the object has risen
+    with the hand and still sits between the pads. Guards the grasp physics: stiff pad contacts, the gripper's
+    squeeze force and the controller's smooth joint-target ramp (a step change jerked objects out)."""
+    env = objects_env
+    h = env.handles
+    for category, (state, start, finger_at_close) in lifted.items():
+        variant = int(state.variant)
         size = h["category_sizes"][variant]  # this env's instance split
         width = size[1] if objects.CATEGORIES[variant].proxy == "box" else size[0]
         assert finger_at_close == pytest.approx(width, abs=0.002), f"{category}: pads closed to {finger_at_close}"
         obj, ee = np.asarray(_target(env, state)), np.asarray(state.data.site_xpos[h["ee_site"]])
         assert obj[2] - start[2] > 0.08, f"{category} was not lifted ({start} -> {obj})"
         assert np.linalg.norm(obj - ee) < 0.025, f"{category} is not between the pads ({obj} vs TCP {ee})"
+
+
+def test_the_contact_limit_keeps_every_penetrating_contact(objects_env, lifted):
+    """The objects kitchen keeps only its MAX_CONTACT_POINTS most penetrating contacts per condim group; with an
+    object held in the pads and the others resting on their supports (the most contacts the experts make), the
+    kept set holds every penetrating contact that the model without the limit finds, with room to spare."""
+    env = objects_env
+    xml = env.spec.xml.replace('name="max_contact_points"', 'name="no_contact_limit"')
+    model = mujoco.MjModel.from_xml_string(xml)
+    envs = {"limited": env, "unlimited": dataclasses.replace(env, mj_model=model, mjx_model=mjx.put_model(model))}
+
+    def contacts(name, state):
+        model = envs[name].model(state)  # this episode's mount and object size
+        data = mjx.make_data(model).replace(qpos=state.data.qpos)
+        contact = mjx.collision(model, mjx.kinematics(model, data))._impl.contact
+        return contact.dist, contact.geom
+
+    collide = {name: jax.jit(functools.partial(contacts, name)) for name in envs}
+    for category, (state, _, _) in lifted.items():
+        assert int(env.contact_headroom(state)) >= MAX_CONTACT_POINTS[True] // 2, f"{category}: near the limit"
+        found = {}
+        for name, fn in collide.items():
+            dist, geom = (np.asarray(x) for x in fn(state))
+            found[name] = sorted((tuple(g), round(float(d), 7)) for d, g in zip(dist, geom, strict=True) if d < 0)
+        assert found["unlimited"], f"{category}: no contact penetrates"
+        assert found["limited"] == found["unlimited"], category
 
 
 def test_a_dropped_object_lands_on_the_floor(objects_env, objects_fns):
