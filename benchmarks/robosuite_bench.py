@@ -44,12 +44,23 @@ def robosuite_worker(task: str, steps: int, size: int, seed: int) -> dict:
         low, high = env.action_spec
         for _ in range(5):  # warm-up
             env.step(rng.uniform(low, high))
-        start = time.perf_counter()
-        for _ in range(steps):
-            obs, *_ = env.step(rng.uniform(low, high))
-        out["steps_per_s_with_rendering" if cameras else "steps_per_s"] = steps / (time.perf_counter() - start)
+        # three timed blocks, their median rate: one run of 60 steps once measured 84 rendered steps/s against
+        # 4-6 in every other run, so a single block is not trusted
+        rates, wrist, changed = [], None, 0
+        for _ in range(3):
+            start = time.perf_counter()
+            for _ in range(steps // 3):
+                obs, *_ = env.step(rng.uniform(low, high))
+                if cameras:  # the moving wrist camera's frame must change every step, or nothing was rendered
+                    frame = obs["robot0_eye_in_hand_image"]
+                    changed += wrist is not None and not np.array_equal(frame, wrist)
+                    wrist = frame
+            rates.append((steps // 3) / (time.perf_counter() - start))
+        key = "steps_per_s_with_rendering" if cameras else "steps_per_s"
+        out[key], out[key + "_blocks"] = float(np.median(rates)), rates
         if cameras:
             out["observation"] = {k: list(obs[k].shape) for k in obs if k.startswith(CAMERAS)}
+            out["wrist_frames_changed"] = f"{changed}/{3 * (steps // 3) - 1}"
         out["control_freq_hz"], out["timestep_s"] = env.control_freq, float(env.sim.model.opt.timestep)
         out["controller"] = type(env.robots[0].composite_controller).__name__
         env.close()
@@ -92,7 +103,11 @@ def run_robosuite(task: str, steps: int, size: int, processes: int) -> dict:
         lines = [line for line in stdout.splitlines() if line.startswith("RESULT ")]
         if proc.returncode or not lines:
             raise RuntimeError(f"robosuite worker ({task}) failed with code {proc.returncode}:\n{stderr[-2000:]}")
-        results.append(json.loads(lines[-1][len("RESULT ") :]))
+        result = json.loads(lines[-1][len("RESULT ") :])
+        changed, total = map(int, result["wrist_frames_changed"].split("/"))
+        if changed < total:
+            raise RuntimeError(f"robosuite ({task}) returned the same wrist frame twice in {total - changed} steps")
+        results.append(result)
     return {
         "task": task,
         "processes": processes,

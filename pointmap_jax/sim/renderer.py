@@ -397,10 +397,21 @@ def render(
             )
         else:
             culled.append(None)
+    masks = [m for m in culled if m is not None]
+    if masks:
+        # Tiles traced together run their candidate loops in lockstep, as long as the tile with the most: trace
+        # them in order of their loop count, so each batch holds tiles of similar counts (the same per-tile
+        # computation, in another order).
+        loops = sum(-(-jnp.sum(m, -1) // chunk) for m in masks)
+        order = jnp.argsort(loops)
+        dirs, culled = dirs[order], [None if m is None else m[order] for m in culled]
     # (a None entry is an empty pytree: lax.map passes it through to `_trace_tile` as None)
     t, ids, normals = jax.lax.map(
         lambda xs: _trace_tile(groups, origin, xs[0], xs[1], chunk, near), (dirs, culled), batch_size=tiles_per_step
     )
+    if masks:
+        unsort = jnp.argsort(order)
+        t, ids, normals = t[unsort], ids[unsort], normals[unsort]
 
     def untile(x):  # [tiles, tile_px^2, ...] -> [H * W, ...] in row-major pixel order
         x = x.reshape(rows, cols, tile_px, tile_px, *x.shape[2:]).swapaxes(1, 2)
