@@ -329,8 +329,8 @@ def _trace_tile(groups, origin, dirs, candidates, chunk: int, near: float):
             continue
         n = ids.shape[0]
         count = jnp.sum(mask)
-        order = jnp.argsort(~mask, stable=True)  # candidates first, each part in geom order
-        order = jnp.pad(order, (0, (-n) % chunk))
+        # the candidates' indices in geom order, then padding (masked out by `valid`); XLA's CPU sort was slower
+        order = jnp.nonzero(mask, size=n + (-n) % chunk, fill_value=0)[0]
 
         def body(carry, ids=ids, name=name, params=params, pos=pos, rot=rot, order=order, count=count):
             start, best = carry
