@@ -13,7 +13,7 @@ compiled model serves every task and placement.
 Contact budget (MJX tests every listed pair on every substep; there is no broadphase): the fixtures kitchen
 lists 38 pairs (2 fingertips x 19 interactive parts: drawer front and handle, 4 door panels and their handles
 (3 cabinet doors, the microwave's), 3 buttons, 4 knob grips, lever, spout); the objects kitchen adds the
-free objects for 136 (target proxies x every support and receptacle, shells x the supports their tasks use,
+free objects for 155 (target proxies x every support and receptacle, shells x the supports their tasks use,
 fingertips x object geoms). Robot links and fixture bodies never collide with each other. MJX builds and solves
 a constraint row for every contact of every pair (4 per box pair) on every substep, touching or not, so each
 kitchen keeps only its most penetrating contacts (`MAX_CONTACT_POINTS`).
@@ -40,8 +40,8 @@ FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
 # MJX's `max_contact_points` per kitchen (fixtures only / with objects): each condim group of contacts keeps its N
 # most penetrating. A contact that does not penetrate (distance >= its margin, 0 here) gets an all-zero constraint
 # row, so while fewer than N penetrate the physics is that of keeping them all (up to summation order). Along the
-# experts' rollouts at most MAX_PENETRATING_SEEN contacts of a group penetrated at once (condim 3: resting objects
-# and the pads on a fixture); `contact_limit_reached` tells when a state comes near the limit.
+# experts' rollouts (eval seeds, 2 episodes per task) at most 8 (fixtures) and 38 (objects, condim 3: the objects
+# at rest and the pads on a button) penetrated at once; `KitchenEnv.contact_headroom` tells how near a state is.
 MAX_CONTACT_POINTS = {False: 32, True: 64}
 
 # Per palette, the hex colour of each surface class, in _PALETTE_CLASSES order.
