@@ -6,6 +6,7 @@ import os
 import pathlib
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -68,6 +69,18 @@ def versions() -> dict:
     return {"python": platform.python_version(), **{n: _version(n) for n in names}}
 
 
+def source_commit() -> str | None:
+    """The repository's commit, with "+dirty" when tracked files differ from it; None without git (a copied tree,
+    as on the GPU machine)."""
+    root = pathlib.Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True)
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=root, capture_output=True)
+    except OSError:
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.returncode else "") if head.returncode == 0 else None
+
+
 def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> pathlib.Path:
     """Writes benchmarks/results/<name>_<device>_<utc>.json (or overwrites `path`) and returns its path."""
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -81,6 +94,7 @@ def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> 
         "utc": stamp,
         "hardware": hw,
         "versions": versions(),
+        "commit": source_commit(),
         **payload,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")
