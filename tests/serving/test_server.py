@@ -5,6 +5,7 @@ import threading
 import urllib.request
 from concurrent.futures import ThreadPoolExecutor
 
+import jax
 import numpy as np
 import pytest
 import websockets.sync.client
@@ -145,3 +146,22 @@ def test_batched_inference_matches_single_calls(policy):
         np.testing.assert_allclose(got, policy.infer({**obs, "noise": n})["actions"], atol=1e-4, rtol=1e-4)
     with pytest.raises(ObservationError, match="state"):
         policy.infer_batch([{**observations[0], "state": np.zeros(3)}])
+
+
+def test_a_second_request_compiles_nothing(policy):
+    """Serving latency holds from the second request on: a request with new values (images, depth, state, noise)
+    of the same shapes lowers no program, neither the jitted sampler nor any op run eagerly around it."""
+    lowered = []
+    recording = False
+
+    def on_event(event: str, duration: float, **_) -> None:
+        if recording and event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            lowered.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+    policy.infer(_observation(policy, seed=4))
+    recording = True
+    actions = policy.infer(_observation(policy, seed=5))["actions"]
+    recording = False
+    assert np.isfinite(actions).all()
+    assert not lowered, f"the second request lowered {len(lowered)} programs"
