@@ -60,7 +60,10 @@ def robosuite_worker(task: str, steps: int, size: int, seed: int) -> dict:
         out[key], out[key + "_blocks"] = float(np.median(rates)), rates
         if cameras:
             out["observation"] = {k: list(obs[k].shape) for k in obs if k.startswith(CAMERAS)}
-            out["wrist_frames_changed"] = f"{changed}/{3 * (steps // 3) - 1}"
+            compared = 3 * (steps // 3) - 1
+            if changed < compared:
+                raise RuntimeError(f"robosuite ({task}): the wrist frame did not change in {compared - changed} of "
+                                   f"{compared} steps, so it was not rendered")  # fmt: skip
         out["control_freq_hz"], out["timestep_s"] = env.control_freq, float(env.sim.model.opt.timestep)
         out["controller"] = type(env.robots[0].composite_controller).__name__
         env.close()
@@ -103,11 +106,7 @@ def run_robosuite(task: str, steps: int, size: int, processes: int) -> dict:
         lines = [line for line in stdout.splitlines() if line.startswith("RESULT ")]
         if proc.returncode or not lines:
             raise RuntimeError(f"robosuite worker ({task}) failed with code {proc.returncode}:\n{stderr[-2000:]}")
-        result = json.loads(lines[-1][len("RESULT ") :])
-        changed, total = map(int, result["wrist_frames_changed"].split("/"))
-        if changed < total:
-            raise RuntimeError(f"robosuite ({task}) returned the same wrist frame twice in {total - changed} steps")
-        results.append(result)
+        results.append(json.loads(lines[-1][len("RESULT ") :]))
     return {
         "task": task,
         "processes": processes,

@@ -110,8 +110,8 @@ class KitchenEnv:
     handles: dict
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
     anchors: np.ndarray  # [n_tasks, max_variants, 3] arm-mount world position per (task, variant)
+    contact_dims: np.ndarray  # [ncon] int32 condim of each MJX contact slot (grouped by condim, as MJX orders them)
     render_options: tuple = ()  # (name, value) keyword pairs for `renderer.render` (tiling, culling)
-    contact_dims: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int32))  # [ncon] condims
 
     cameras = rig.CAMERAS
 

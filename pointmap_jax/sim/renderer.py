@@ -370,7 +370,8 @@ def render(
 
     Pixels are traced in square tiles of `tile_px`, `tiles_per_step` tiles at a time (`lax.map`, bounding
     memory). With `cull`, each type group of more than `chunk` geoms is culled per tile: only geoms whose
-    bounding box, clipped at the `near` plane, projects onto the tile are tested, `chunk` at a time. Geom ids
+    bounding box, clipped at the `near` plane, projects onto the tile are tested, `chunk` at a time, the tiles
+    traced in order of their candidate count (tiles traced together loop in lockstep). Geom ids
     and depth are those of testing every geom (tests); the shading of a few edge pixels can differ by rounding,
     so culling stays opt-in until the committed demo set, whose frames must re-render bit for bit, is
     re-rendered with it.

@@ -159,9 +159,11 @@ def test_a_second_request_compiles_nothing(policy):
             lowered.append(duration)
 
     jax.monitoring.register_event_duration_secs_listener(on_event)
-    policy.infer(_observation(policy, seed=4))
-    recording = True
-    actions = policy.infer(_observation(policy, seed=5))["actions"]
-    recording = False
+    try:
+        policy.infer(_observation(policy, seed=4))
+        recording = True
+        actions = policy.infer(_observation(policy, seed=5))["actions"]
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on_event)
     assert np.isfinite(actions).all()
     assert not lowered, f"the second request lowered {len(lowered)} programs"
