@@ -1,6 +1,6 @@
 """Our kitchen against robosuite, the user's alternative, on the same CPU in one run: rendered env-steps/s.
 
-    python -m benchmarks.robosuite_bench [--batch 1 16] [--robosuite-steps 60] [--processes 1 2]
+    python -m benchmarks.robosuite_bench [--batch 1 16] [--devices 1 2] [--robosuite-steps 60] [--processes 1 2]
 
 robosuite (from PyPI, in its own virtual environment `.cache/robosuite/venv`, created with uv on first use:
 robosuite 1.5.2 needs mujoco 3.3, this project 4.x) runs its Panda on Lift and Door with its default
@@ -9,7 +9,9 @@ OpenGL renderer through EGL), random actions, one environment per process, timed
 per core running side by side. Our kitchen: every fixture task of the full kitchen mixed in the batch, `low`
 camera jitter, one control step (IK + 25 MJX substeps) then an observation of its 3 cameras at 128 x 128
 (RGB + depth, the renderer culling geoms per tile), jitted and vmapped over the batch (median of repeated
-calls after warm-up, block_until_ready). The record holds both and their ratio.
+calls after warm-up, block_until_ready), on 1 CPU device and with the batch spread over one CPU device per core
+(`KitchenEnv.spread`; an XLA CPU program keeps about one core busy, as a robosuite process does). The record
+holds both and their ratio.
 """
 
 import argparse
@@ -116,8 +118,9 @@ def run_robosuite(task: str, steps: int, size: int, processes: int) -> dict:
     }
 
 
-def run_kitchen(batch: int, size: int, repeats: int) -> dict:
-    """Env-steps/s of our kitchen: one control step then an observation (3 cameras), both vmapped."""
+def run_kitchen(batch: int, size: int, repeats: int, devices: int) -> dict:
+    """Env-steps/s of our kitchen: one control step then an observation (3 cameras), both vmapped, the batch
+    split over the first `devices` devices."""
     import jax
 
     from benchmarks.record import time_fn
@@ -127,27 +130,37 @@ def run_kitchen(batch: int, size: int, repeats: int) -> dict:
 
     tasks = [t for t in sorted(TASKS) if TASKS[t].family == "kitchen"]
     env = make_env(tasks, camera_jitter="low", image_size=size, render_options={"cull": True})
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), batch))
-    actions = 0.3 * jax.random.normal(jax.random.key(1), (batch, 7))
+    env, spread = env.spread(jax.devices()[:devices])
+    state = jax.jit(jax.vmap(env.reset))(jax.device_put(jax.random.split(jax.random.key(0), batch), spread))
+    actions = jax.device_put(0.3 * jax.random.normal(jax.random.key(1), (batch, 7)), spread)
     step = jax.jit(jax.vmap(env.step))
     # RGB and depth both returned, as robosuite's camera observations hold both (XLA drops what is not returned)
     step_observe = jax.jit(lambda s, a: frames(jax.vmap(env.observe)(jax.vmap(env.step)(s, a))))
     step_t = time_fn(step, state, actions, warmup=1, repeats=repeats)["median_s"]
     both_t = time_fn(step_observe, state, actions, warmup=1, repeats=repeats)["median_s"]
-    return {"batch": batch, "steps_per_s": batch / step_t, "steps_per_s_with_rendering": batch / both_t}
+    return {
+        "batch": batch, "devices": devices, "steps_per_s": batch / step_t, "steps_per_s_with_rendering": batch / both_t,
+    }  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 16], help="our kitchen's batch sizes")
+    parser.add_argument(
+        "--devices", type=int, nargs="+", default=[1, os.cpu_count() or 1],
+        help="CPU devices the kitchen's batch is spread over (batches that do not divide are skipped)",
+    )  # fmt: skip
     parser.add_argument("--robosuite-tasks", nargs="+", default=["Lift", "Door"])
     parser.add_argument("--robosuite-steps", type=int, default=60, help="timed steps per robosuite process")
     parser.add_argument("--processes", type=int, nargs="+", default=[1, os.cpu_count() or 1])
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
+    import jax
+
     from pointmap_jax import runtime
 
+    jax.config.update("jax_num_cpu_devices", max(args.devices))  # before the CPU backend starts
     runtime.setup()
     from benchmarks.record import write_record
 
@@ -159,11 +172,12 @@ def main() -> None:
             print(f"robosuite {task:5s} x{n} processes: {row['steps_per_s_with_rendering']:7.2f} rendered steps/s, "
                   f"{row['steps_per_s']:8.1f} without cameras", flush=True)  # fmt: skip
     kitchen = []
-    for batch in args.batch:
-        row = run_kitchen(batch, args.image_size, args.repeats)
-        kitchen.append(row)
-        print(f"kitchen batch {batch:4d}: {row['steps_per_s_with_rendering']:7.2f} rendered env-steps/s, "
-              f"{row['steps_per_s']:8.1f} without rendering", flush=True)  # fmt: skip
+    for devices in sorted(set(args.devices)):
+        for batch in [b for b in args.batch if b % devices == 0]:
+            row = run_kitchen(batch, args.image_size, args.repeats, devices)
+            kitchen.append(row)
+            print(f"kitchen batch {batch:4d} on {devices} devices: {row['steps_per_s_with_rendering']:7.2f} rendered "
+                  f"env-steps/s, {row['steps_per_s']:8.1f} without rendering", flush=True)  # fmt: skip
     best_ours = max(r["steps_per_s_with_rendering"] for r in kitchen)
     best_theirs = max(r["steps_per_s_with_rendering"] for r in robosuite)
     payload = {

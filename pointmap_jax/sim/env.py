@@ -126,6 +126,19 @@ class KitchenEnv:
     def has_objects(self) -> bool:
         return len(self.handles["proxy_geoms"]) > 0
 
+    def spread(self, devices=None) -> tuple["KitchenEnv", jax.sharding.NamedSharding]:
+        """This env with its MJX model (its one device-placed constant) on every one of `devices` (default: the
+        local ones), and the sharding that splits a batch's leading axis across them. Vmapped programs fed
+        batch-major inputs placed with it run each device's share of the batch in parallel: the GPUs of a host,
+        or a CPU's cores as `JAX_NUM_CPU_DEVICES` devices (XLA's CPU programs use about one core each). The
+        batch must be a multiple of len(devices)."""
+        mesh = jax.sharding.Mesh(
+            np.asarray(devices or jax.local_devices()), ("batch",), axis_types=(jax.sharding.AxisType.Auto,)
+        )
+        replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+        env = dataclasses.replace(self, mjx_model=jax.device_put(self.mjx_model, replicated))
+        return env, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+
     def model(self, state: EnvState) -> mjx.Model:
         """This episode's model: the compiled one with the arm mount moved to the episode's anchor and, in the
         objects kitchen, the target proxy at its category's size."""

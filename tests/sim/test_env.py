@@ -589,3 +589,29 @@ def test_depth_beyond_sensor_range_is_invalid(env, fns):
     assert depth.max() <= rig.MAX_DEPTH_M
     far = (depth == 0) & (rgb.sum(-1) > 0)  # something was hit (it is drawn) beyond the sensor's range
     assert far[SIZE // 2 :].sum() >= SIZE  # rows just below the horizon meet the floor far away
+
+
+def test_a_batch_spread_over_two_devices_matches_one_env_at_a_time(env, fns):
+    """`env.spread`: the batch's leading axis split over 2 of the suite's 8 CPU devices (the MJX model, which
+    reset reads, on both); a reset and an observation run there in one program and give, env by env, what the
+    single-env programs give. (Observe, not step: a batched kitchen step costs a minute to compile here, and
+    benchmarks.robosuite_bench runs the spread step and observation.)"""
+    reset, _, observe, _ = fns
+    spread, batch = env.spread(jax.devices()[:2])
+    keys = jax.random.split(jax.random.key(7), 2)
+    tasks = jnp.asarray([env.tasks.index("OpenDrawer"), env.tasks.index("TurnOnStove")], jnp.int32)
+
+    @jax.jit
+    def reset_observe(keys, tasks):
+        state = jax.vmap(spread.reset)(keys, tasks)
+        return state, jax.vmap(spread.observe)(state)
+
+    state, obs = reset_observe(*jax.device_put((keys, tasks), batch))
+    assert state.data.qpos.sharding.is_equivalent_to(batch, 2) and len(obs["depth"]["wrist"].devices()) == 2
+    for i in range(2):
+        alone = reset(keys[i], tasks[i])
+        alone_obs = observe(alone)
+        assert np.array_equal(state.data.qpos[i], alone.data.qpos)
+        for cam in rig.CAMERAS:
+            for field in ("images", "depth", "cam_to_base"):
+                np.testing.assert_allclose(obs[field][cam][i], alone_obs[field][cam], atol=1e-5, err_msg=cam)
