@@ -1,6 +1,6 @@
 """Our kitchen against robosuite, the user's alternative, on the same CPU in one run: rendered env-steps/s.
 
-    python -m benchmarks.robosuite_bench [--batch 1 16] [--devices 1 2] [--robosuite-steps 60] [--processes 1 2]
+    python -m benchmarks.robosuite_bench [--batch 8 16] [--devices 1 2] [--rounds 3] [--processes 1 2]
 
 robosuite (from PyPI, in its own virtual environment `.cache/robosuite/venv`, created with uv on first use:
 robosuite 1.5.2 needs mujoco 3.3, this project 4.x) runs its Panda on Lift and Door with its default
@@ -10,8 +10,8 @@ per core running side by side. Our kitchen: every fixture task of the full kitch
 camera jitter, one control step (IK + 25 MJX substeps) then an observation of its 3 cameras at 128 x 128
 (RGB + depth, the renderer culling geoms per tile), jitted and vmapped over the batch (median of repeated
 calls after warm-up, block_until_ready), on 1 CPU device and with the batch spread over one CPU device per core
-(`KitchenEnv.spread`; an XLA CPU program keeps about one core busy, as a robosuite process does). The record
-holds both and their ratio.
+(`KitchenEnv.spread`). Both are timed in `--rounds` rounds, back to back; the record holds every round and the
+median of the rounds' ratios (best rendered env-steps/s of ours over robosuite's best).
 """
 
 import argparse
@@ -118,9 +118,10 @@ def run_robosuite(task: str, steps: int, size: int, processes: int) -> dict:
     }
 
 
-def run_kitchen(batch: int, size: int, repeats: int, devices: int) -> dict:
-    """Env-steps/s of our kitchen: one control step then an observation (3 cameras), both vmapped, the batch
-    split over the first `devices` devices."""
+def kitchen_timer(batch: int, size: int, devices: int):
+    """Our kitchen's programs at one batch size, the batch split over the first `devices` devices: one control
+    step, and one control step then an observation (3 cameras), both vmapped and compiled here. Returns
+    `measure(repeats) -> row` of env-steps/s without and with rendering."""
     import jax
 
     from benchmarks.record import time_fn
@@ -136,16 +137,22 @@ def run_kitchen(batch: int, size: int, repeats: int, devices: int) -> dict:
     step = jax.jit(jax.vmap(env.step))
     # RGB and depth both returned, as robosuite's camera observations hold both (XLA drops what is not returned)
     step_observe = jax.jit(lambda s, a: frames(jax.vmap(env.observe)(jax.vmap(env.step)(s, a))))
-    step_t = time_fn(step, state, actions, warmup=1, repeats=repeats)["median_s"]
-    both_t = time_fn(step_observe, state, actions, warmup=1, repeats=repeats)["median_s"]
-    return {
-        "batch": batch, "devices": devices, "steps_per_s": batch / step_t, "steps_per_s_with_rendering": batch / both_t,
-    }  # fmt: skip
+    jax.block_until_ready((step(state, actions), step_observe(state, actions)))
+
+    def measure(repeats: int) -> dict:
+        step_t = time_fn(step, state, actions, warmup=1, repeats=repeats)["median_s"]
+        both_t = time_fn(step_observe, state, actions, warmup=1, repeats=repeats)["median_s"]
+        return {
+            "batch": batch, "devices": devices, "steps_per_s": batch / step_t,
+            "steps_per_s_with_rendering": batch / both_t,
+        }  # fmt: skip
+
+    return measure
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, nargs="+", default=[1, 16], help="our kitchen's batch sizes")
+    parser.add_argument("--batch", type=int, nargs="+", default=[8, 16], help="our kitchen's batch sizes")
     parser.add_argument(
         "--devices", type=int, nargs="+", default=[1, os.cpu_count() or 1],
         help="CPU devices the kitchen's batch is spread over (batches that do not divide are skipped)",
@@ -155,7 +162,10 @@ def main() -> None:
     parser.add_argument("--processes", type=int, nargs="+", default=[1, os.cpu_count() or 1])
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of robosuite then kitchen timings")
     args = parser.parse_args()
+    import statistics
+
     import jax
 
     from pointmap_jax import runtime
@@ -164,30 +174,42 @@ def main() -> None:
     runtime.setup()
     from benchmarks.record import write_record
 
-    robosuite = []
-    for task in args.robosuite_tasks:
-        for n in sorted(set(args.processes)):
-            row = run_robosuite(task, args.robosuite_steps, args.image_size, n)
-            robosuite.append(row)
-            print(f"robosuite {task:5s} x{n} processes: {row['steps_per_s_with_rendering']:7.2f} rendered steps/s, "
-                  f"{row['steps_per_s']:8.1f} without cameras", flush=True)  # fmt: skip
-    kitchen = []
-    for devices in sorted(set(args.devices)):
-        for batch in [b for b in args.batch if b % devices == 0]:
-            row = run_kitchen(batch, args.image_size, args.repeats, devices)
+    timers = [
+        kitchen_timer(batch, args.image_size, devices)
+        for devices in sorted(set(args.devices))
+        for batch in args.batch
+        if batch % devices == 0
+    ]
+    # This VM's speed drifts by up to +-30% over minutes: each round times both simulators back to back, and the
+    # ratio is taken per round, so a slow spell falls on both sides of one ratio.
+    rounds = []
+    for r in range(args.rounds):
+        robosuite = []
+        for task in args.robosuite_tasks:
+            for n in sorted(set(args.processes)):
+                row = run_robosuite(task, args.robosuite_steps, args.image_size, n)
+                robosuite.append(row)
+                print(f"round {r}: robosuite {task:5s} x{n} processes: {row['steps_per_s_with_rendering']:7.2f} "
+                      f"rendered steps/s, {row['steps_per_s']:8.1f} without cameras", flush=True)  # fmt: skip
+        kitchen = []
+        for measure in timers:
+            row = measure(args.repeats)
             kitchen.append(row)
-            print(f"kitchen batch {batch:4d} on {devices} devices: {row['steps_per_s_with_rendering']:7.2f} rendered "
-                  f"env-steps/s, {row['steps_per_s']:8.1f} without rendering", flush=True)  # fmt: skip
-    best_ours = max(r["steps_per_s_with_rendering"] for r in kitchen)
-    best_theirs = max(r["steps_per_s_with_rendering"] for r in robosuite)
+            print(f"round {r}: kitchen batch {row['batch']:4d} on {row['devices']} devices: "
+                  f"{row['steps_per_s_with_rendering']:7.2f} rendered env-steps/s, {row['steps_per_s']:8.1f} "
+                  "without rendering", flush=True)  # fmt: skip
+        best_ours = max(row["steps_per_s_with_rendering"] for row in kitchen)
+        best_theirs = max(row["steps_per_s_with_rendering"] for row in robosuite)
+        rounds.append({"robosuite": robosuite, "kitchen": kitchen, "ratio_rendered": best_ours / best_theirs})
+        print(f"round {r}: ratio (our best rendered env-steps/s / robosuite's best): {best_ours / best_theirs:.2f}")
     payload = {
         "image_size": args.image_size,
         "cameras": 3,
-        "robosuite": robosuite,
-        "kitchen": kitchen,
-        "ratio_rendered": best_ours / best_theirs,
+        "rounds": rounds,
+        "ratio_rendered_per_round": [row["ratio_rendered"] for row in rounds],
+        "ratio_rendered": statistics.median(row["ratio_rendered"] for row in rounds),
     }
-    print(f"ratio (our best rendered env-steps/s / robosuite's best): {payload['ratio_rendered']:.2f}")
+    print(f"ratio, median of {args.rounds} rounds: {payload['ratio_rendered']:.2f}")
     print(f"wrote {write_record('robosuite_bench', payload)}")
 
 
