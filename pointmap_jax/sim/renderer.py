@@ -115,7 +115,10 @@ class RenderScene:
         )
 
 
-# -- ray / primitive intersections in the geom's local frame. o, d: [..., 3]; size: [3]. -> (t, normal) ------
+# -- ray / primitive intersections in the geom's local frame. o, d: [..., 3]; size: [3] -------------------------
+# Each type has a `_T` function (o, d, size) -> t, the ray parameter of its nearest hit (inf if none), and an
+# `_N` function (o, d, size, t) -> the local normal there: the tracer tests every candidate for t and takes the
+# normal of the nearest one only.
 def _quadratic_min_root(a, b, c):
     """Smallest root t > 0 of a t^2 + 2 b t + c = 0 (inf if none)."""
     disc = b * b - a * c
@@ -126,37 +129,51 @@ def _quadratic_min_root(a, b, c):
     return jnp.where(disc >= 0, t, _INF)
 
 
-def _plane(o, d, size):
+def _hit_point(o, d, t):
+    return o + jnp.where(jnp.isfinite(t), t, 0.0)[..., None] * d
+
+
+def _plane_t(o, d, size):
     t = -o[..., 2] / jnp.where(jnp.abs(d[..., 2]) > 1e-12, d[..., 2], 1e-12)
     p = o + t[..., None] * d
     finite = (size[0] <= 0) | ((jnp.abs(p[..., 0]) <= size[0]) & (jnp.abs(p[..., 1]) <= size[1]))
     hit = (t > 0) & (o[..., 2] > 0) & finite  # seen from its +z side, as MuJoCo draws it
-    normal = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), d.shape)
-    return jnp.where(hit, t, _INF), normal
+    return jnp.where(hit, t, _INF)
 
 
-def _ellipsoid(o, d, radii):
+def _plane_n(o, d, size, t):
+    return jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), d.shape)
+
+
+def _ellipsoid_t(o, d, radii):
     os, ds = o / radii, d / radii
-    t = _quadratic_min_root(jnp.sum(ds * ds, -1), jnp.sum(os * ds, -1), jnp.sum(os * os, -1) - 1.0)
-    p = o + jnp.where(jnp.isfinite(t), t, 0.0)[..., None] * d
-    return t, p / (radii * radii)
+    return _quadratic_min_root(jnp.sum(ds * ds, -1), jnp.sum(os * ds, -1), jnp.sum(os * os, -1) - 1.0)
 
 
-def _sphere(o, d, size):
-    return _ellipsoid(o, d, jnp.broadcast_to(size[0], (3,)))
+def _ellipsoid_n(o, d, radii, t):
+    return _hit_point(o, d, t) / (radii * radii)
 
 
-def _box(o, d, size):
+def _sphere_t(o, d, size):
+    return _ellipsoid_t(o, d, jnp.broadcast_to(size[0], (3,)))
+
+
+def _sphere_n(o, d, size, t):
+    return _ellipsoid_n(o, d, jnp.broadcast_to(size[0], (3,)), t)
+
+
+def _box_t(o, d, size):
     inv = 1.0 / jnp.where(jnp.abs(d) > 1e-12, d, 1e-12)
     t_lo, t_hi = (-size - o) * inv, (size - o) * inv
     t_near = jnp.max(jnp.minimum(t_lo, t_hi), -1)
     t_far = jnp.min(jnp.maximum(t_lo, t_hi), -1)
-    t = jnp.where((t_near <= t_far) & (t_far > 0), jnp.where(t_near > 0, t_near, t_far), _INF)
-    p = o + jnp.where(jnp.isfinite(t), t, 0.0)[..., None] * d
-    q = p / size
+    return jnp.where((t_near <= t_far) & (t_far > 0), jnp.where(t_near > 0, t_near, t_far), _INF)
+
+
+def _box_n(o, d, size, t):
+    q = _hit_point(o, d, t) / size
     axis = jnp.argmax(jnp.abs(q), -1)
-    normal = jax.nn.one_hot(axis, 3) * jnp.sign(jnp.take_along_axis(q, axis[..., None], -1))
-    return t, normal
+    return jax.nn.one_hot(axis, 3) * jnp.sign(jnp.take_along_axis(q, axis[..., None], -1))
 
 
 def _cylinder_side(o, d, radius, half):
@@ -172,7 +189,7 @@ def _cylinder_side(o, d, radius, half):
     return jnp.min(jnp.where(ok, roots, _INF), -1)
 
 
-def _cylinder(o, d, size):
+def _cylinder_t(o, d, size):
     radius, half = size[0], size[1]
     t_side = _cylinder_side(o, d, radius, half)
     caps = []
@@ -180,15 +197,18 @@ def _cylinder(o, d, size):
         tc = (sign * half - o[..., 2]) / jnp.where(jnp.abs(d[..., 2]) > 1e-12, d[..., 2], 1e-12)
         p = o + tc[..., None] * d
         caps.append(jnp.where((tc > 0) & (p[..., 0] ** 2 + p[..., 1] ** 2 <= radius**2), tc, _INF))
-    t = jnp.minimum(t_side, jnp.minimum(*caps))
-    p = o + jnp.where(jnp.isfinite(t), t, 0.0)[..., None] * d
+    return jnp.minimum(t_side, jnp.minimum(*caps))
+
+
+def _cylinder_n(o, d, size, t):
+    half = size[1]
+    p = _hit_point(o, d, t)
     on_cap = jnp.abs(jnp.abs(p[..., 2]) - half) < 1e-5 * jnp.maximum(half, 1.0)
-    normal = jnp.where(on_cap[..., None], jnp.stack([0 * p[..., 0], 0 * p[..., 0], jnp.sign(p[..., 2])], -1),
-                       p * jnp.array([1.0, 1.0, 0.0]))  # fmt: skip
-    return t, normal
+    return jnp.where(on_cap[..., None], jnp.stack([0 * p[..., 0], 0 * p[..., 0], jnp.sign(p[..., 2])], -1),
+                     p * jnp.array([1.0, 1.0, 0.0]))  # fmt: skip
 
 
-def _capsule(o, d, size):
+def _capsule_t(o, d, size):
     radius, half = size[0], size[1]
     t = _cylinder_side(o, d, radius, half)
     for sign in (-1.0, 1.0):
@@ -197,31 +217,48 @@ def _capsule(o, d, size):
         t = jnp.minimum(
             t, _quadratic_min_root(jnp.sum(d * d, -1), jnp.sum(oc * d, -1), jnp.sum(oc * oc, -1) - radius**2)
         )
-    p = o + jnp.where(jnp.isfinite(t), t, 0.0)[..., None] * d
-    axis_point = jnp.stack([0 * p[..., 0], 0 * p[..., 0], jnp.clip(p[..., 2], -half, half)], -1)
-    return t, p - axis_point
+    return t
 
 
-def _convex(o, d, planes):
-    """The intersection of half-spaces n . x <= h (planes [P, 4]): the ray enters through the last plane it
-    crosses inwards and leaves through the first it crosses outwards."""
+def _capsule_n(o, d, size, t):
+    half = size[1]
+    p = _hit_point(o, d, t)
+    return p - jnp.stack([0 * p[..., 0], 0 * p[..., 0], jnp.clip(p[..., 2], -half, half)], -1)
+
+
+def _convex_crossings(o, d, planes):
+    """Per plane of the half-spaces n . x <= h (planes [P, 4]): n . d [..., P] and the ray parameter t_p of the
+    crossing."""
     normals, offsets = planes[:, :3], planes[:, 3]
     nd = d @ normals.T  # [N, P]
     gap = offsets - o @ normals.T  # [P], >= 0 where the origin is inside that half-space
-    safe = jnp.where(jnp.abs(nd) > 1e-12, nd, 1e-12)
-    t_p = gap / safe
+    return nd, gap, gap / jnp.where(jnp.abs(nd) > 1e-12, nd, 1e-12)
+
+
+def _convex_t(o, d, planes):
+    """The intersection of half-spaces: the ray enters through the last plane it crosses inwards and leaves
+    through the first it crosses outwards."""
+    nd, gap, t_p = _convex_crossings(o, d, planes)
     t_near = jnp.max(jnp.where(nd < -1e-12, t_p, -_INF), -1)
     t_far = jnp.min(jnp.where(nd > 1e-12, t_p, _INF), -1)
     parallel_outside = jnp.any((jnp.abs(nd) <= 1e-12) & (gap < 0), -1)
     ok = (t_near <= t_far) & (t_far > 0) & ~parallel_outside
-    t = jnp.where(ok, jnp.where(t_near > 0, t_near, t_far), _INF)
-    entry = jnp.argmax(jnp.where(nd < -1e-12, t_p, -_INF), -1)
-    return t, normals[entry]
+    return jnp.where(ok, jnp.where(t_near > 0, t_near, t_far), _INF)
 
 
-_INTERSECT = {
-    "plane": _plane, "sphere": _sphere, "ellipsoid": _ellipsoid, "box": _box,
-    "cylinder": _cylinder, "capsule": _capsule, "mesh": _convex,
+def _convex_n(o, d, planes, t):
+    """The normal of the entry plane (the last one crossed inwards)."""
+    nd, _, t_p = _convex_crossings(o, d, planes)
+    return planes[jnp.argmax(jnp.where(nd < -1e-12, t_p, -_INF), -1), :3]
+
+
+_T = {
+    "plane": _plane_t, "sphere": _sphere_t, "ellipsoid": _ellipsoid_t, "box": _box_t,
+    "cylinder": _cylinder_t, "capsule": _capsule_t, "mesh": _convex_t,
+}  # fmt: skip
+_N = {
+    "plane": _plane_n, "sphere": _sphere_n, "ellipsoid": _ellipsoid_n, "box": _box_n,
+    "cylinder": _cylinder_n, "capsule": _capsule_n, "mesh": _convex_n,
 }  # fmt: skip
 
 
@@ -293,16 +330,17 @@ def _tile_candidates(centre, half, pos, rot, cam_pos, cam_rot, focal, height, wi
 def _nearest(name, params, pos, rot, origin, dirs, near, valid=None):
     """Nearest hit beyond z-depth `near` of rays dirs [N, 3] (camera z = -1, so t is z-depth) among geoms of
     one type (pos [n, 3], rot [n, 3, 3], params [n, ...]): (t [N], index k into the n geoms [N], world normal
-    [N, 3]). `valid` [n] masks geoms out."""
+    [N, 3]). `valid` [n] masks geoms out. Only the nearest geom's normal is computed."""
     o_local = jnp.einsum("nji,nj->ni", rot, origin[None] - pos)  # R^T (o - p)
     d_local = jnp.einsum("nji,rj->rni", rot, dirs)  # [N, n, 3]
-    t, n_local = jax.vmap(_INTERSECT[name], in_axes=(0, 1, 0), out_axes=1)(o_local, d_local, params)
+    t = jax.vmap(_T[name], in_axes=(0, 1, 0), out_axes=1)(o_local, d_local, params)
     keep = t > near
     t = jnp.where(keep if valid is None else keep & valid[None], t, _INF)
     k = jnp.argmin(t, axis=1)
     t_k = jnp.take_along_axis(t, k[:, None], 1)[:, 0]
-    n_k = jnp.einsum("rij,rj->ri", rot[k], jnp.take_along_axis(n_local, k[:, None, None], 1)[:, 0])
-    return t_k, k, n_k
+    d_k = jnp.take_along_axis(d_local, k[:, None, None], 1)[:, 0]
+    n_k = jax.vmap(_N[name])(o_local[k], d_k, params[k], t_k)
+    return t_k, k, jnp.einsum("rij,rj->ri", rot[k], n_k)
 
 
 def _trace_tile(groups, origin, dirs, candidates, chunk: int, near: float):
