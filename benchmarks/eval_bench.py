@@ -48,6 +48,15 @@ def main() -> None:
             "wall_s": timings, "compile_included": [True] + [False] * (len(timings) - 1),
             "summary": summary, "table": tables.markdown_table(summary, f"Scripted experts, cameras {cameras}"),
             "env_steps": sum(e["steps"] for e in episodes),
+            # per task, the least contact headroom over its episodes (None: no contact group was truncated)
+            "contact_headroom": {
+                t: min(
+                    (e["contact_headroom"] for e in episodes
+                     if e["task"] == t and e["contact_headroom"] is not None),
+                    default=None,
+                )
+                for t in tasks
+            },
         })  # fmt: skip
         print(runs[-1]["table"], f"\nwall {timings} s", flush=True)
         # One record per protocol, written as soon as it finishes, so a run cut off by a time limit keeps

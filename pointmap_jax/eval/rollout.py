@@ -92,8 +92,9 @@ _KINDS = ("expert", "random", "zero", "model")
 @functools.lru_cache(maxsize=8)
 def _stepper(env: KitchenEnv, execute_steps: int):
     """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> (advanced batch, qpos after
-    each step [E, B, nq]). The policy kind is traced (an index into _KINDS), so one compiled program serves
-    every policy."""
+    each step [E, B, nq], the least contact headroom of each env's stepped states [B], see
+    `KitchenEnv.contact_headroom`). The policy kind is traced (an index into _KINDS), so one compiled program
+    serves every policy."""
 
     def one(carry, xs, kind):
         state, ex, succeeded, steps, horizon = carry
@@ -111,14 +112,15 @@ def _stepper(env: KitchenEnv, execute_steps: int):
         ex = _where(live, ex_next, ex)
         now = jax.vmap(env.success)(state)
         steps = steps + live.astype(jnp.int32)
-        return (state, ex, succeeded | (live & now), steps, horizon), state.data.qpos
+        room = jnp.where(live, jax.vmap(env.contact_headroom)(state), jnp.iinfo(jnp.int32).max)
+        return (state, ex, succeeded | (live & now), steps, horizon), (state.data.qpos, room)
 
     @jax.jit
     def advance(state, ex, succeeded, steps, horizon, chunk, key, kind):
         xs = (jnp.swapaxes(chunk, 0, 1), jax.random.split(key, execute_steps))  # chunk as [E, B, 7]
         carry = (state, ex, succeeded, steps, horizon)
-        (state, ex, succeeded, steps, _), qpos = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
-        return state, ex, succeeded, steps, qpos
+        (state, ex, succeeded, steps, _), (qpos, room) = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
+        return state, ex, succeeded, steps, qpos, jnp.min(room, 0)
 
     return advance
 
@@ -192,6 +194,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     n = state.task.shape[0]
     ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(n))
     succeeded, steps = jnp.zeros(n, bool), jnp.zeros(n, jnp.int32)
+    headroom = np.full(n, np.iinfo(np.int32).max)  # least contact headroom over each episode's states
     chunks = math.ceil(int(jnp.max(horizon)) / config.execute_steps)
     key = jax.random.key(config.seed)
     prompts = [
@@ -223,7 +226,8 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         # the later chunks' (advance's outputs) committed, and jit compiles the whole rollout program twice.
         args = jax.device_put((state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index),
                               device)  # fmt: skip
-        state, ex, succeeded, steps, qpos = advance(*args)
+        state, ex, succeeded, steps, qpos, room = advance(*args)
+        headroom = np.minimum(headroom, np.asarray(room))
         if recorded:
             trajectories.append(np.asarray(qpos[:, np.asarray(recorded)]))
         bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))
@@ -231,6 +235,11 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
             log.info("eval %s %s: chunk %d/%d, %d envs live, success %.2f", config.cameras, "/".join(family_tasks),
                      c + 1, chunks, int(live.sum()), float(jnp.mean(succeeded)))  # fmt: skip
     camera_poses = np.asarray(state.camera_poses)
+    at_limit = [f"{m['task']} #{m['seed'][3]}" for m, room in zip(meta, headroom, strict=True) if room <= 0]
+    if at_limit:
+        log.warning("%d episodes reached the kitchen's contact limit, so their physics may have dropped a "
+                    "penetrating contact (raise kitchen.MAX_CONTACT_POINTS): %s", len(at_limit),
+                    ", ".join(at_limit[:10]))  # fmt: skip
     if recorded:
         from pointmap_jax.eval.videos import episode_frames, write_mp4
 
@@ -244,6 +253,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     for i, m in enumerate(meta):
         m.update(
             success=bool(succeeded[i]), steps=int(steps[i]), instruction=prompts[i], cameras=config.cameras,
+            contact_headroom=None if headroom[i] == np.iinfo(np.int32).max else int(headroom[i]),
             camera_poses={name: camera_poses[i, j].round(5).tolist() for j, name in enumerate(rig.THIRD_PERSON)},
         )  # fmt: skip
     return meta

@@ -36,6 +36,8 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
     for ep in results["episodes"]:
         assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and ep["seed"][0] == "eval"
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
+        # the kitchen keeps 32 contacts per condim group; the experts' contacts never fill one
+        assert 0 < ep["contact_headroom"] <= 32
     assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
     _check_video(results["episodes"])
     _check_wandb(tmp_path / "expert" / "out")
