@@ -18,6 +18,7 @@ import argparse
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import time
@@ -164,8 +165,6 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=3, help="rounds of robosuite then kitchen timings")
     args = parser.parse_args()
-    import statistics
-
     import jax
 
     from pointmap_jax import runtime

@@ -11,6 +11,7 @@ import pytest
 
 from pointmap_jax.eval import cli, rollout
 from pointmap_jax.sim import seeds
+from pointmap_jax.sim.kitchen import MAX_CONTACT_POINTS
 from tests import wandb_offline
 
 # The tiny study (tests/tools/test_study.py) evaluates the same tasks, size, batch and chunk length: in one
@@ -36,8 +37,8 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
     for ep in results["episodes"]:
         assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and ep["seed"][0] == "eval"
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
-        # the kitchen keeps 32 contacts per condim group; the experts' contacts never fill one
-        assert 0 < ep["contact_headroom"] <= 32
+        # the fixtures kitchen keeps MAX_CONTACT_POINTS[False] contacts per condim group; the experts never fill one
+        assert 0 < ep["contact_headroom"] <= MAX_CONTACT_POINTS[False]
     assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
     _check_video(results["episodes"])
     _check_wandb(tmp_path / "expert" / "out")
