@@ -70,19 +70,38 @@ def versions() -> dict:
 
 
 def source_commit() -> str | None:
-    """The repository's commit, with "+dirty" when tracked files differ from it; None without git (a copied tree,
-    as on the GPU machine)."""
+    """The repository's commit, with "+dirty" when tracked files differ from it. Without git (a copied tree, as on
+    the GPU machine) it is `POINTMAP_COMMIT`, which the sender sets from its own clean checkout; else None."""
     root = pathlib.Path(__file__).resolve().parent.parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True)
         dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=root, capture_output=True)
     except OSError:
-        return None
-    return head.stdout.strip() + ("+dirty" if dirty.returncode else "") if head.returncode == 0 else None
+        head = None
+    if head is None or head.returncode != 0:
+        return os.environ.get("POINTMAP_COMMIT") or None
+    return head.stdout.strip() + ("+dirty" if dirty.returncode else "")
+
+
+def check_clean(commit: str | None) -> None:
+    """A record names the code that produced it: refuse a dirty tree unless `POINTMAP_ALLOW_DIRTY=1` (then the
+    record says `"dirty": true`, and its commit ends in "+dirty")."""
+    if commit and commit.endswith("+dirty") and os.environ.get("POINTMAP_ALLOW_DIRTY") != "1":
+        raise SystemExit(
+            f"benchmark record refused: the tree has uncommitted changes ({commit}). Commit them, or set "
+            "POINTMAP_ALLOW_DIRTY=1 to write a record marked dirty (for a trial, not for the README)."
+        )
+
+
+# Checked when a benchmark starts (each imports this module first), not only when it writes: a run of many
+# minutes is not spent on a record that would be refused.
+check_clean(source_commit())
 
 
 def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> pathlib.Path:
     """Writes benchmarks/results/<name>_<device>_<utc>.json (or overwrites `path`) and returns its path."""
+    commit = source_commit()
+    check_clean(commit)
     RESULTS.mkdir(parents=True, exist_ok=True)
     hw = hardware()
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -94,7 +113,8 @@ def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> 
         "utc": stamp,
         "hardware": hw,
         "versions": versions(),
-        "commit": source_commit(),
+        "commit": commit,
+        "dirty": bool(commit and commit.endswith("+dirty")),
         **payload,
     }
     path.write_text(json.dumps(record, indent=2) + "\n")

@@ -1,7 +1,7 @@
 """Run a named study end to end: demos -> norm stats -> every arm trained -> every (policy, protocol) evaluated
 -> the report.
 
-    python -m pointmap_jax.tools.study <name> --out DIR [--budget-s S] [--stop-after STAGE]
+    python -m pointmap_jax.tools.study <name> --out DIR [--budget-s S] [--stop-after STAGE] [--dry]
 
 Studies are registered in `configs/studies.py`. Every stage writes its outputs and a record in DIR/stages/; run
 the same command again and it skips what is done and resumes what is not (the collector resumes its staged
@@ -14,6 +14,10 @@ each (policy, protocol)), `training/` (each arm's metrics), `stages/`, and the r
 episode and the summary; the same for an interrupted and an uninterrupted run), `results.md` (tables with 95%
 Wilson intervals, wall time per stage), `results.png` and `training.png`. Everything but `data/` and
 `checkpoints/` is small enough to keep.
+
+`--dry` runs a tiny version of the named study (its tasks, arms, protocols and baselines, with one demo and one
+evaluation episode per task, 32 px, two training steps, horizons capped at 10 steps): the check, on any machine,
+that a study sized for a GPU will run there.
 
 Evaluation scenes are disjoint from the demos' by construction (`sim.seeds`: separate key streams); the report
 records both seed lists and checks it.
@@ -110,6 +114,17 @@ def arm_config(study: Study, arm, out: pathlib.Path):
     logging_cfg = dataclasses.replace(config.logging, save_camera_views=True)
     return dataclasses.replace(config, data=data, checkpoint=checkpoint, logging=logging_cfg, exp_name=arm.name,
                                resume=False, overwrite=False)  # fmt: skip
+
+
+def dry_version(study: Study) -> Study:
+    """`study` shrunk to a smoke run: the same tasks, arms (their configs), protocols and baselines, with one demo
+    and one evaluation episode per task at 32 px, two training steps at batch 4, horizons capped at 10 steps."""
+    tiny_train = (("num_train_steps", 2), ("schedule.decay_steps", 2), ("schedule.warmup_steps", 1),
+                  ("batch_size", 4), ("checkpoint.save_interval", 1), ("logging.log_interval", 1))  # fmt: skip
+    arms = tuple(dataclasses.replace(arm, overrides=arm.overrides + tiny_train) for arm in study.arms)
+    demos = dataclasses.replace(study.demos, episodes_per_task=1, image_size=32)
+    return dataclasses.replace(study, name=f"{study.name}_dry", demos=demos, arms=arms, episodes=1, max_steps=10,
+                               collect_batch=len(study.tasks))  # fmt: skip
 
 
 # -- stage records ---------------------------------------------------------------------------------------------
@@ -475,12 +490,15 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="the study's directory (created; reused to resume)")
     parser.add_argument("--budget-s", type=float, default=None, help="stop cleanly before this many seconds")
     parser.add_argument("--stop-after", choices=STAGES, default=None, help="stop after this stage")
+    parser.add_argument("--dry", action="store_true", help="a tiny version of the study (a smoke run)")
     args = parser.parse_args(argv)
     runtime.setup()
     try:
         study = registry.get_study(args.study)
     except ValueError as err:
         raise SystemExit(str(err)) from None
+    if args.dry:
+        study = dry_version(study)
     complete = run_study(study, args.out, budget_s=args.budget_s, stop_after=args.stop_after)
     if complete:
         print((pathlib.Path(args.out) / "results.md").read_text())
