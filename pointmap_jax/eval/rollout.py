@@ -11,7 +11,12 @@ with early termination) or reach their task's horizon. Policies:
   `sample_actions`); an object with only `infer(obs)` is called per live env.
 
 Camera protocols: `fixed` (RoboCasa's reference poses), `randomized` (per-episode `low` jitter, the paper's
-randomised evaluation), `unseen` (the named held-out placement `cameras.unseen_pose`). Episode keys come from
+randomised evaluation), `randomized_high` and `randomized_extreme` (twice and three times its spread: the
+camera-shift sweep's larger steps), `unseen` (the named held-out placement `cameras.unseen_pose`).
+`ablate="images"` is the blind control: the policy gets constant all-zero RGB and depth from every camera (the
+calibration and the robot state as usual) while the scene runs as usual; a policy that does no better than its
+blind self is not using its cameras. `layouts` and `spawn_deviation_m` vary the kitchens as `sim.env.make_env`
+does; each episode records its layout index and mount position. Episode keys come from
 the evaluation stream of `sim.seeds` (disjoint from the demo collector's), and every episode records its seed
 [stream, seed, task index, episode index], camera poses and step count.
 """
@@ -35,7 +40,9 @@ from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action
 from pointmap_jax.sim.tasks import TASKS
 
-CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "unseen": "none"}
+CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "randomized_high": "high", "randomized_extreme": "extreme",
+                    "unseen": "none"}  # fmt: skip
+ABLATIONS = ("none", "images")
 BUILTIN_POLICIES = ("expert", "random", "zero")
 log = logging.getLogger(__name__)
 
@@ -52,10 +59,15 @@ class EvalConfig:
     style: str = "unseen"  # the held-out palettes, as RoboCasa evaluates on its two held-out styles
     instances: str = "B"  # held-out object instances
     videos: int = 0  # episodes per task recorded as mp4 (the first ones)
+    ablate: str = "none"  # "images": the blind control (constant zero RGB and depth to the policy)
+    layouts: str = "fixed"  # kitchen layouts (`sim.layouts`): "fixed", or the held-out "unseen" / training "seen"
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # robot placement deviation (env.make_env)
 
     def __post_init__(self):
         if self.cameras not in CAMERA_PROTOCOLS:
             raise ValueError(f"cameras must be one of {sorted(CAMERA_PROTOCOLS)}, got {self.cameras!r}")
+        if self.ablate not in ABLATIONS:
+            raise ValueError(f"ablate must be one of {ABLATIONS}, got {self.ablate!r}")
         if self.episodes < 1 or self.execute_steps < 1:
             raise ValueError("episodes and execute_steps must be >= 1")
 
@@ -135,12 +147,16 @@ def _batched_reset(env: KitchenEnv, camera_jitter: str):
     return jax.jit(jax.vmap(lambda key, task: env.reset(key, task, camera_jitter=camera_jitter)))
 
 
-def model_observation(env: KitchenEnv, obs: dict, i: int) -> dict:
-    """Env observation (batched, on host) of env i -> the policy server's observation dict."""
+def model_observation(env: KitchenEnv, obs: dict, i: int, ablate: str = "none") -> dict:
+    """Env observation (batched, on host) of env i -> the policy server's observation dict. `ablate="images"`:
+    every camera's RGB and depth replaced by zeros (the blind control; the calibration stays)."""
+    blind = ablate == "images"
     cameras = {
         c: {
-            "rgb": np.asarray(obs["images"][c][i]),
-            "depth": np.asarray(obs["depth"][c][i], np.float32),
+            "rgb": np.zeros_like(obs["images"][c][i]) if blind else np.asarray(obs["images"][c][i]),
+            "depth": np.zeros(obs["depth"][c][i].shape, np.float32)
+            if blind
+            else np.asarray(obs["depth"][c][i], np.float32),
             "intrinsics": np.asarray(obs["intrinsics"][c][i]),
             "cam_to_base": np.asarray(obs["cam_to_base"][c][i]),
         }
@@ -166,16 +182,19 @@ def evaluate(config: EvalConfig, policy: str | object = "expert", *, progress: b
         families.setdefault(TASKS[name].family, []).append(name)
     records: list[dict] = []
     for family_tasks in families.values():
-        env = _env(tuple(family_tasks), config.image_size, config.style, config.instances)
+        env = _env(tuple(family_tasks), config.image_size, config.style, config.instances, config.layouts,
+                   tuple(config.spawn_deviation_m))  # fmt: skip
         records += _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir)
     return records
 
 
 @functools.lru_cache(maxsize=8)
-def _env(tasks: tuple[str, ...], image_size: int, style: str, instances: str) -> KitchenEnv:
+def _env(tasks: tuple[str, ...], image_size: int, style: str, instances: str, layouts: str = "fixed",
+         spawn_deviation_m: tuple[float, float] = (0.0, 0.0)) -> KitchenEnv:  # fmt: skip
     """One env (and so one set of compiled programs) per configuration and process: evaluating several camera
     protocols (only the reset differs: it draws the poses) or policies in a row compiles once."""
-    return make_env(tasks, image_size=image_size, style=style, instances=instances)
+    return make_env(tasks, image_size=image_size, style=style, instances=instances, layouts=layouts,
+                    spawn_deviation_m=spawn_deviation_m)  # fmt: skip
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir):
@@ -211,7 +230,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
             actions = np.zeros((n, config.execute_steps, 7), np.float32)
             requests = []
             for i in range(n) if batched else np.flatnonzero(live):
-                request = model_observation(env, obs, i)
+                request = model_observation(env, obs, i, config.ablate)
                 request.update(prompt_fn(prompts[i]) if prompt_fn else {"prompt": prompts[i]})
                 requests.append(request)
             if batched:  # one model call for the whole batch (a fixed shape: finished envs ride along)
@@ -246,14 +265,16 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         qpos = np.concatenate([trajectories[0][None], *trajectories[1:]])  # [1 + steps, recorded, nq]
         for j, i in enumerate(recorded):
             scene = {"task": meta[i]["task"], "variant": int(state.variant[i]), "palette": int(state.palette[i]),
-                     "mount_pos": np.asarray(state.mount_pos[i])}  # fmt: skip
+                     "mount_pos": np.asarray(state.mount_pos[i]), "layout": int(state.layout[i])}  # fmt: skip
             frames = episode_frames(env, scene, qpos[: int(steps[i]) + 1, j], camera_poses[i])
             name = f"{meta[i]['task']}_{meta[i]['seed'][3]:03d}_{'success' if succeeded[i] else 'fail'}.mp4"
             meta[i]["video"] = str(write_mp4(pathlib.Path(video_dir) / name, frames))
     for i, m in enumerate(meta):
         m.update(
             success=bool(succeeded[i]), steps=int(steps[i]), instruction=prompts[i], cameras=config.cameras,
-            contact_headroom=None if headroom[i] == np.iinfo(np.int32).max else int(headroom[i]),
+            contact_headroom=None if headroom[i] == np.iinfo(np.int32).max else int(headroom[i]), ablate=config.ablate,
+            layout_set=env.layout_set, layout=int(state.layout[i]), mount_pos=np.asarray(state.mount_pos[i]).tolist(),
+            palette=int(state.palette[i]), variant=int(state.variant[i]),
             camera_poses={name: camera_poses[i, j].round(5).tolist() for j, name in enumerate(rig.THIRD_PERSON)},
         )  # fmt: skip
     return meta

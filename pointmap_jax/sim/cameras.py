@@ -26,7 +26,9 @@ REFERENCE_POSES = {
     "agentview_left": ((-0.50, 0.35, 1.05), (0.5562, 0.2994, -0.3768, -0.6775)),
     "agentview_right": ((-0.50, -0.35, 1.05), (0.6775, 0.3768, -0.2994, -0.5562)),
 }
-JITTER = {"none": (0.0, 0.0), "low": (0.05, 3.0), "high": (0.10, 6.0)}  # (pos std m, rot std deg) per axis
+# (pos std m, rot std deg) per axis: RoboCasa's `low` (the paper's randomized cameras) and its multiples, the
+# steps of the camera-shift sweep
+JITTER = {"none": (0.0, 0.0), "low": (0.05, 3.0), "high": (0.10, 6.0), "extreme": (0.15, 9.0)}
 # A held-out placement outside the training jitter (about 3 sigma of `high` in position and yaw): the left
 # camera moved forward, outward and up and turned back towards the workspace.
 UNSEEN_OFFSETS = {"agentview_left": ((0.25, 0.25, 0.20), (0.0, 10.0, -20.0))}

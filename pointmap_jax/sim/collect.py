@@ -10,7 +10,9 @@ seeds up to `--max-attempts` x N per task; attempt keys come from the collection
 evaluation episode (`eval.py`, any seed) starts from a demo's scene. Re-running the same command resumes an
 interrupted collection (staged episodes are kept; attempts continue from the last seed). `--rerender-views K`
 adds K copies of every demo seen from freshly jittered third-person cameras (viewpoint augmentation at
-collection time).
+collection time). `--layouts seen` draws each episode's kitchen from the varied training layouts (`sim.layouts`)
+and `--spawn-deviation` moves the robot off its anchor by RoboCasa365's deviation; each episode's scene records
+its layout index and mount position, so it re-renders exactly.
 Training-distribution settings: "seen" palettes and object instance split "A". Writes `collection.json`
 (per-task attempts, successes and the expert success rate, wall time summed over resumed runs) next to the
 dataset.
@@ -34,7 +36,7 @@ from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
 from pointmap_jax.sim.experts import ExpertState, expert_action, missing_experts
-from pointmap_jax.sim.rerender import family_env, jittered_poses, render_episode
+from pointmap_jax.sim.rerender import jittered_poses, render_episode, scene_env
 from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
@@ -43,8 +45,12 @@ MAX_WORKERS = 16  # encoding processes (a few ms of CPU per 3-camera step at 128
 
 
 @functools.lru_cache(maxsize=4)
-def _env(tasks: tuple[str, ...], jitter: str, image_size: int) -> KitchenEnv:
-    return make_env(tasks, camera_jitter=jitter, image_size=image_size, style="seen", instances="A")
+def _env(
+    tasks: tuple[str, ...], jitter: str, image_size: int, layouts: str = "fixed",
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0),
+) -> KitchenEnv:  # fmt: skip
+    return make_env(tasks, camera_jitter=jitter, image_size=image_size, style="seen", instances="A", layouts=layouts,
+                    spawn_deviation_m=spawn_deviation_m)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=4)
@@ -72,7 +78,8 @@ def _scene(env: KitchenEnv, state, i: int) -> dict:
         "task": env.tasks[task_index], "variant": int(state.variant[i]),
         "mount_pos": np.asarray(state.mount_pos[i]).tolist(), "palette": int(state.palette[i]),
         "family": TASKS[env.tasks[task_index]].family, "style": env.style, "instances": "A",
-        "image_size": env.image_size,
+        "image_size": env.image_size, "layout_set": env.layout_set, "layout": int(state.layout[i]),
+        "layouts": env.layouts, "spawn_deviation_m": list(env.spawn_deviation_m),
     }  # fmt: skip
 
 
@@ -81,7 +88,7 @@ def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
         # rendered by the program that re-renders stored episodes (`rerender.family_env`'s), so a stored frame
         # and its re-render are the same computation, bit for bit
         "observation": render_episode(
-            family_env(scene["family"], scene["image_size"], scene["style"], scene["instances"]),
+            scene_env(scene),
             scene,
             qpos,
             qvel,
@@ -99,7 +106,8 @@ def _stage(writer, env, scene, qpos, qvel, actions, camera_poses, meta) -> None:
 def collect(
     tasks: list[str], episodes_per_task: int, camera_jitter: str, out: str | pathlib.Path, *, image_size: int = 128,
     batch: int = 32, seed: int = 0, max_attempts: int = 3, rerender_views: int = 0, progress: bool = True,
-    workers: int | None = None, deadline: float | None = None,
+    workers: int | None = None, deadline: float | None = None, layouts: str = "fixed",
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0),
 ) -> dict:  # fmt: skip
     """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
     the collection summary (also written to OUT/collection.json). `workers`: processes encoding the episodes
@@ -120,7 +128,7 @@ def collect(
     with DatasetWriter(out, image_size=(image_size, image_size), workers=workers) as writer:
         # leaving early (an error, Ctrl-C) still commits every episode encoded so far: a re-run resumes there
         return _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-                        rerender_views, progress, no_expert, deadline)  # fmt: skip
+                        rerender_views, progress, no_expert, deadline, layouts, tuple(spawn_deviation_m))  # fmt: skip
 
 
 class OutOfTime(RuntimeError):
@@ -128,7 +136,7 @@ class OutOfTime(RuntimeError):
 
 
 def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-             rerender_views, progress, no_expert, deadline) -> dict:  # fmt: skip
+             rerender_views, progress, no_expert, deadline, layouts, spawn_deviation_m) -> dict:  # fmt: skip
     # progress of earlier, interrupted runs: attempts per task and the wall time of their completed batches
     progress_path = out / "_staging" / "progress.json"
     earlier = json.loads(progress_path.read_text()) if progress_path.exists() else {"attempts": {}, "wall_s": 0.0}
@@ -144,7 +152,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     bar = progress_bar(total=len(tasks) * episodes_per_task, enabled=progress, desc="collect")
     bar.update(sum(min(n, episodes_per_task) for n in successes.values()))
     for family_tasks in families.values():
-        env = _env(tuple(family_tasks), camera_jitter, image_size)
+        env = _env(tuple(family_tasks), camera_jitter, image_size, layouts, spawn_deviation_m)
         reset, run_chunk = _programs(env)
         family_batch = min(batch, sum(episodes_per_task - successes[t] for t in family_tasks))  # one compiled shape
         while True:
@@ -223,7 +231,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     }  # fmt: skip
     summary = {
         "tasks": per_task, "episodes_per_task": episodes_per_task, "camera_jitter": camera_jitter,
-        "image_size": image_size,
+        "image_size": image_size, "layouts": layouts, "spawn_deviation_m": list(spawn_deviation_m),
         "rerender_views": rerender_views, "seed": seed, "wall_s": earlier_wall_s + time.perf_counter() - start,
         "resumed_wall_s": earlier_wall_s,
         "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
@@ -251,12 +259,15 @@ def main(argv=None) -> dict:
     parser.add_argument("--max-attempts", type=int, default=3, help="attempts per task, as a multiple of N")
     parser.add_argument("--rerender-views", type=int, default=0, help="extra jittered viewpoints per demo")
     parser.add_argument("--workers", type=int, default=None, help="encoding processes (default: spare CPU cores)")
+    parser.add_argument("--layouts", default="fixed", choices=("fixed", "seen"), help="kitchen layouts (sim.layouts)")
+    parser.add_argument("--spawn-deviation", type=float, nargs=2, default=(0.0, 0.0), metavar=("ALONG_M", "TOWARDS_M"),
+                        help="robot placement deviation half-ranges; RoboCasa365's: 0.15 0.05")  # fmt: skip
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     summary = collect(
         resolve_tasks(args.tasks), args.episodes_per_task, args.camera_jitter, args.out, image_size=args.image_size,
         batch=args.batch, seed=args.seed, max_attempts=args.max_attempts, rerender_views=args.rerender_views,
-        workers=args.workers,
+        workers=args.workers, layouts=args.layouts, spawn_deviation_m=tuple(args.spawn_deviation),
     )  # fmt: skip
     print(json.dumps({k: v for k, v in summary.items() if k != "tasks"}, indent=1))
     return summary

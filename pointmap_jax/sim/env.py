@@ -2,8 +2,10 @@
 jit- and vmap-able `reset(key)`, `step(state, action)`, `observe(state)`, `success(state)`.
 
 All tasks of a kitchen family share one compiled model, so a batch may mix them; `jax.vmap(env.reset)(keys)`
-makes a batch. Per episode the env state carries what varies through model fields: the arm mount's world
-position (the robot stands in front of the task's fixture) and the colour palette. Observations: per camera
+makes a batch. Per episode the env state carries what varies through model fields: the kitchen layout
+(`layouts`: the one default, or RoboCasa-like varied layouts of `sim.layouts`, with held-out ones for
+evaluation), the arm mount's world position (the robot stands in front of the task's fixture, optionally off its
+anchor by RoboCasa365's spawn deviation, `spawn_deviation_m`) and the colour palette. Observations: per camera
 `images` uint8 [H, W, 3], `depth` float32 metres [H, W] (0 = no surface within cameras.MAX_DEPTH_M),
 `intrinsics` [3, 3], `cam_to_base`
 [4, 4] (OpenCV camera -> robot base; the wrist camera's changes every step); `ee_pos` [3] and `ee_quat` [4]
@@ -24,6 +26,7 @@ from mujoco import mjx
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
+from pointmap_jax.sim import layouts as kitchen_layouts
 from pointmap_jax.sim import objects as obj
 from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
 from pointmap_jax.sim.kitchen import (
@@ -43,6 +46,9 @@ from pointmap_jax.sim.tasks.placement import target_geom
 INIT_QPOS = (-0.0161, -1.0345, -0.0240, -2.2755, 0.0393, 1.5164, 0.6962)
 INIT_NOISE = 0.02
 STYLES = {"seen": SEEN_PALETTES, "unseen": UNSEEN_PALETTES}
+# RoboCasa365's base spawn deviation, uniform +-(0.15 m along the counter, 0.05 m towards / away from it) around
+# the placement pose (its counter frame's x and y; here world y and x).
+ROBOCASA365_SPAWN_DEVIATION_M = (0.15, 0.05)
 # Joints the tasks read or set, by handle name -> MJCF joint name.
 _JOINTS = {
     "drawer": "drawer_slide", "single_door": "single_cabinet_door_hinge",
@@ -61,9 +67,31 @@ class EnvState:
     flags: jax.Array  # bool [NUM_FLAGS] latched fixture states (tasks.FLAGS)
     steps: jax.Array  # control steps taken
     mount_pos: jax.Array  # [3] world position of the arm mount this episode (model field body_pos[robot_mount])
+    layout: jax.Array  # int32 index into env.layout_specs (the kitchen's layout this episode)
     palette: jax.Array  # int32 index into kitchen.PALETTES
     camera_poses: jax.Array  # [2, 4, 4] mount_from_camera (MuJoCo convention) of the third-person cameras
     key: jax.Array
+
+
+def _layout_leaves(models: list[mujoco.MjModel]) -> tuple[tuple[int, np.ndarray], ...]:
+    """The leaves of the MJX model that differ between the layouts' models, as (leaf index, [K, ...] stack). The
+    models must have one structure (the same bodies, joints, geoms and sites in the same order): each layout is
+    then the first model with these leaves swapped in."""
+    first = models[0]
+    for name in dir(first):
+        value = getattr(first, name)
+        if isinstance(value, np.ndarray) and value.dtype.kind in "iu":
+            for i, other in enumerate(models[1:], 1):
+                if not np.array_equal(value, getattr(other, name)):
+                    raise ValueError(f"layout {i} differs from layout 0 in the structure field {name!r}: layouts must "
+                                     "build the same fixtures in the same order (sim.layouts).")  # fmt: skip
+    leaves = [jax.tree.leaves(mjx.put_model(m)) for m in models]
+    varying = []
+    for index, values in enumerate(zip(*leaves, strict=True)):
+        arrays = [np.asarray(v) for v in values]
+        if any(not np.array_equal(arrays[0], a) for a in arrays[1:]):
+            varying.append((index, np.stack(arrays)))
+    return tuple(varying)
 
 
 def _handles(model: mujoco.MjModel, spec: KitchenSpec, instances: str) -> dict:
@@ -109,9 +137,15 @@ class KitchenEnv:
     scene: RenderScene
     handles: dict
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
-    anchors: np.ndarray  # [n_tasks, max_variants, 3] arm-mount world position per (task, variant)
+    anchors: np.ndarray  # [n_layouts, n_tasks, max_variants, 3] arm-mount world position per (layout, task, variant)
     contact_dims: np.ndarray  # [ncon] int32 condim of each MJX contact slot (grouped by condim, as MJX orders them)
     render_options: tuple = ()  # (name, value) keyword pairs for `renderer.render` (tiling, culling)
+    layouts: str = "fixed"  # which layouts episodes draw from: "fixed", "seen" or "unseen" (`sim.layouts`)
+    layout_specs: tuple = ()  # KitchenSpec per layout index (one for "fixed"; every varied layout otherwise)
+    layout_draw: tuple[int, ...] = (0,)  # the layout indices this env's episodes draw from
+    layout_leaves: tuple = ()  # (MJX model leaf index, [n_layouts, ...] values): what differs between layouts
+    layout_handles: dict = dataclasses.field(default_factory=dict)  # per-layout handles, stacked [n_layouts, ...]
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # +- (along the counter, towards it) around the anchor
 
     cameras = rig.CAMERAS
 
@@ -139,11 +173,36 @@ class KitchenEnv:
         env = dataclasses.replace(self, mjx_model=jax.device_put(self.mjx_model, replicated))
         return env, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
 
+    @property
+    def layout_set(self) -> str:
+        """ "fixed" (the one default layout) or "varied" (`sim.layouts.varied_layouts`): what a layout index names."""
+        return "fixed" if self.layouts == "fixed" else "varied"
+
+    def handles_for(self, layout: jax.Array) -> dict:
+        """The handles of layout index `layout` (int32 [], may be traced): its fixture sites at rest, geom sizes
+        and `KitchenLayout` values, the rest as `handles`."""
+        if not self.layout_leaves:
+            return self.handles
+        stacked = self.layout_handles
+        values = {f: jnp.asarray(v)[layout] for f, v in stacked["layout"].items()}
+        return {
+            **self.handles, "site_pos": {n: jnp.asarray(v)[layout] for n, v in stacked["site_pos"].items()},
+            "geom_size": jnp.asarray(stacked["geom_size"])[layout],
+            "layout": dataclasses.replace(self.handles["layout"], **values),
+        }  # fmt: skip
+
     def model(self, state: EnvState) -> mjx.Model:
-        """This episode's model: the compiled one with the arm mount moved to the episode's anchor and, in the
-        objects kitchen, the target proxy at its category's size."""
-        body_pos = self.mjx_model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
-        model = self.mjx_model.replace(body_pos=body_pos)
+        """This episode's model: the compiled one with the episode's layout (its positions and sizes), the arm
+        mount moved to the episode's placement and, in the objects kitchen, the target proxy at its category's
+        size."""
+        model = self.mjx_model
+        if self.layout_leaves:
+            leaves, treedef = jax.tree.flatten(model)
+            for index, values in self.layout_leaves:
+                leaves[index] = jnp.asarray(values)[state.layout]
+            model = jax.tree.unflatten(treedef, leaves)
+        body_pos = model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
+        model = model.replace(body_pos=body_pos)
         if self.has_objects:
             geom = target_geom(self.handles, state.variant)
             size = jnp.asarray(self.handles["category_sizes"])[state.variant]
@@ -159,26 +218,36 @@ class KitchenEnv:
         return rgba
 
     def reset(self, key: jax.Array, task: jax.Array | None = None, camera_jitter: str | None = None) -> EnvState:
-        """A new episode: the task (uniform over env.tasks unless `task` gives its index) and its variant and
-        fixture state, the robot at the task's anchor with RoboCasa's arm reset pose and init noise, a palette of
-        the env's style, and this episode's third-person camera poses, drawn at `camera_jitter` (default: the
-        env's). The jitter changes only the poses: one env (and its compiled step and observe) serves every
-        level."""
+        """A new episode: the task (uniform over env.tasks unless `task` gives its index), the layout (uniform
+        over the env's `layouts`), the task's variant and fixture state, the robot at the task's anchor (plus
+        the spawn deviation, uniform within +-`spawn_deviation_m`) with RoboCasa's arm reset pose and init
+        noise, a palette of the env's style, and this episode's third-person camera poses, drawn at
+        `camera_jitter` (default: the env's). The jitter changes only the poses: one env (and its compiled step
+        and observe) serves every level."""
         k_task, k_init, k_noise, k_cam, k_palette, k_next = jax.random.split(key, 6)
         if task is None:
             task = jax.random.randint(k_task, (), 0, len(self.tasks))
         task = jnp.asarray(task, jnp.int32)
+        # the layout and spawn draws fold the key (a wider split would change every fixed-layout episode)
+        draw = jnp.asarray(self.layout_draw, jnp.int32)
+        layout = draw[jax.random.randint(jax.random.fold_in(key, 101), (), 0, len(draw))] if len(draw) > 1 else draw[0]
+        h = self.handles_for(layout)
         qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32)
         arm_q = jnp.asarray(INIT_QPOS) + INIT_NOISE * jax.random.normal(k_noise, (7,))
         qpos = qpos.at[jnp.asarray(self.arm.qpos)].set(arm_q)
-        inits = [lambda q, t=t: TASKS[t].init(k_init, self.handles, q) for t in self.tasks]
+        inits = [lambda q, t=t: TASKS[t].init(k_init, h, q) for t in self.tasks]
         qpos, variant, flags = jax.lax.switch(task, inits, qpos)
         variant = jnp.asarray(variant, jnp.int32)
         styles = jnp.asarray(STYLES[self.style])
         palette = styles[jax.random.randint(k_palette, (), 0, len(styles))]
+        mount_pos = jnp.asarray(self.anchors)[layout, task, variant]
+        along, towards = self.spawn_deviation_m
+        if along or towards:
+            u = jax.random.uniform(jax.random.fold_in(key, 102), (2,), minval=-1.0, maxval=1.0)
+            mount_pos = mount_pos + jnp.stack([towards * u[0], along * u[1], 0.0])
         state = EnvState(
             data=None, task=task, variant=variant, flags=flags, steps=jnp.zeros((), jnp.int32),
-            mount_pos=jnp.asarray(self.anchors)[task, variant], palette=palette, camera_poses=None, key=k_next,
+            mount_pos=mount_pos, layout=layout, palette=palette, camera_poses=None, key=k_next,
         )  # fmt: skip
         model = self.model(state)
         data = mjx.make_data(model).replace(qpos=qpos)
@@ -201,7 +270,7 @@ class KitchenEnv:
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         data = control_step(self.model(state), state.data, action, self.arm, self.controller)
-        flags = update_flags(self.handles, data, state.flags)
+        flags = update_flags(self.handles_for(state.layout), data, state.flags)
         return state.replace(data=data, flags=flags, steps=state.steps + 1)
 
     def contact_headroom(self, state: EnvState) -> jax.Array:
@@ -218,7 +287,8 @@ class KitchenEnv:
         return jnp.asarray(room, jnp.int32)
 
     def success(self, state: EnvState) -> jax.Array:
-        checks = [lambda d, v, f, t=t: jnp.asarray(TASKS[t].success(self.handles, d, v, f), bool) for t in self.tasks]
+        h = self.handles_for(state.layout)
+        checks = [lambda d, v, f, t=t: jnp.asarray(TASKS[t].success(h, d, v, f), bool) for t in self.tasks]
         return jax.lax.switch(state.task, checks, state.data, state.variant, state.flags)
 
     def done(self, state: EnvState) -> jax.Array:
@@ -243,15 +313,17 @@ class KitchenEnv:
         data = mjx.camlight(model, mjx.com_pos(model, mjx.kinematics(model, state.data)))
         return state.replace(data=data)
 
-    def state_from_record(self, task, variant, mount_pos, palette, camera_poses, qpos, qvel=None) -> EnvState:
+    def state_from_record(self, task, variant, mount_pos, palette, camera_poses, qpos, qvel=None, layout=0) -> EnvState:
         """An (unbatched) state rebuilt from a stored step: the episode's scene parameters (task and variant
         indices into this env, arm mount position [3], palette index, third-person camera poses [2, 4, 4]
-        mount_from_camera in MuJoCo axes) and the simulator state qpos [nq] (qvel [nv]). Feed it to `observe` to
-        re-render the step, with other camera poses to render a new viewpoint."""
+        mount_from_camera in MuJoCo axes, layout index into `layout_specs`) and the simulator state qpos [nq]
+        (qvel [nv]). Feed it to `observe` to re-render the step, with other camera poses to render a new
+        viewpoint."""
         state = EnvState(
             data=None, task=jnp.asarray(task, jnp.int32), variant=jnp.asarray(variant, jnp.int32),
             flags=jnp.zeros(len(FLAGS), bool), steps=jnp.zeros((), jnp.int32),
-            mount_pos=jnp.asarray(mount_pos, jnp.float32), palette=jnp.asarray(palette, jnp.int32),
+            mount_pos=jnp.asarray(mount_pos, jnp.float32), layout=jnp.asarray(layout, jnp.int32),
+            palette=jnp.asarray(palette, jnp.int32),
             camera_poses=jnp.asarray(camera_poses, jnp.float32), key=jax.random.key(0),
         )  # fmt: skip
         data = mjx.make_data(self.model(state)).replace(qpos=jnp.asarray(qpos, jnp.float32))
@@ -309,7 +381,7 @@ class KitchenEnv:
     def to_mujoco(self, state: EnvState) -> tuple[mujoco.MjModel, mujoco.MjData]:
         """One (unbatched) state as a MuJoCo model copy (this episode's mount and palette) and data, e.g. to
         render it with `mujoco.Renderer`."""
-        model = mujoco.MjModel.from_xml_string(self.spec.xml)
+        model = mujoco.MjModel.from_xml_string(self.layout_specs[int(state.layout)].xml)
         model.body_pos[self.handles["mount_body"]] = np.asarray(state.mount_pos)
         model.geom_size[:] = np.asarray(self.model(state).geom_size)
         model.geom_rgba[:] = np.asarray(self.episode_rgba(state))
@@ -332,6 +404,8 @@ def make_env(
     controller: ControllerConfig | None = None,
     panda: str = "primitive",
     render_options: dict | None = None,
+    layouts: str = "fixed",
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0),
 ) -> KitchenEnv:
     """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
     `style`: "seen" palettes (training) or the two held-out "unseen" ones; `instances`: object instance split
@@ -339,7 +413,10 @@ def make_env(
     "menagerie" (Menagerie's `mjx_panda.xml` through the `mujoco-menagerie` package; set MENAGERIE_ROOT to a
     local copy), rendered as convex hulls of its visual meshes. `render_options`: keywords of
     `renderer.render` (`tile_px`, `tiles_per_step`, `chunk`, `cull`): speed; geom ids and depth stay the same,
-    with `cull` a few edge pixels' shading can differ by rounding."""
+    with `cull` a few edge pixels' shading can differ by rounding. `layouts`: "fixed" (the default layout, or
+    `layout`), or RoboCasa-like varied layouts (`sim.layouts`), "seen" for training or the held-out "unseen";
+    `spawn_deviation_m`: (along the counter, towards it) half-ranges of a uniform offset of the robot from its
+    anchor per episode (RoboCasa365's: `ROBOCASA365_SPAWN_DEVIATION_M`)."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -352,16 +429,37 @@ def make_env(
         raise ValueError(f"camera_jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}.")
     if style not in STYLES:
         raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}.")
+    if layout is not None and layouts != "fixed":
+        raise ValueError(f"layout= sets the one fixed layout; it cannot be combined with layouts={layouts!r}.")
+    deviation = tuple(float(x) for x in spawn_deviation_m)
+    if len(deviation) != 2 or min(deviation) < 0:
+        raise ValueError(f"spawn_deviation_m is (along, towards) >= 0 in metres, got {spawn_deviation_m!r}.")
     os.environ.setdefault("MUJOCO_GL", "egl")
     (family,) = families
-    spec = build_kitchen(layout, objects=family == "kitchen_objects", panda_model=panda)
-    model = mujoco.MjModel.from_xml_string(spec.xml)
+    every_layout, draw = kitchen_layouts.layout_set(layouts)
+    if layout is not None:
+        every_layout = (layout,)
+    specs = [build_kitchen(lay, objects=family == "kitchen_objects", panda_model=panda) for lay in every_layout]
+    spec = specs[0]
+    models = [mujoco.MjModel.from_xml_string(s.xml) for s in specs]
+    model = models[0]
     width = max(len(TASKS[t].instructions) for t in names)
-    anchors = np.zeros((len(names), width, 3), np.float32)
-    for i, name in enumerate(names):
-        for v in range(width):
-            anchors[i, v] = (*spec.layout.anchor(TASKS[name].anchor(min(v, len(TASKS[name].instructions) - 1))),
-                             rig.MOUNT_HEIGHT_M)  # fmt: skip
+    anchors = np.zeros((len(specs), len(names), width, 3), np.float32)
+    for k, layout_spec in enumerate(specs):
+        for i, name in enumerate(names):
+            for v in range(width):
+                fixture = TASKS[name].anchor(min(v, len(TASKS[name].instructions) - 1))
+                anchors[k, i, v] = (*layout_spec.layout.anchor(fixture), rig.MOUNT_HEIGHT_M)
+    layout_leaves, layout_handles = (), {}
+    if len(specs) > 1:
+        layout_leaves = _layout_leaves(models)
+        per_layout = [_handles(m, s, instances) for m, s in zip(models, specs, strict=True)]
+        layout_handles = {
+            "site_pos": {n: np.stack([h["site_pos"][n] for h in per_layout]) for n in per_layout[0]["site_pos"]},
+            "geom_size": np.stack([h["geom_size"] for h in per_layout]),
+            "layout": {f.name: np.asarray([getattr(s.layout, f.name) for s in specs], np.float32)
+                       for f in dataclasses.fields(KitchenLayout)},
+        }  # fmt: skip
     return KitchenEnv(
         tasks=names, camera_jitter=camera_jitter, image_size=image_size, style=style, spec=spec, mj_model=model,
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
@@ -369,4 +467,6 @@ def make_env(
         palettes=palette_rgba(model, spec),
         anchors=anchors, render_options=tuple(sorted((render_options or {}).items())),
         contact_dims=np.asarray(mjx.make_data(model)._impl.contact.dim, np.int32),
+        layouts=layouts, layout_specs=tuple(specs), layout_draw=draw, layout_leaves=layout_leaves,
+        layout_handles=layout_handles, spawn_deviation_m=deviation,
     )  # fmt: skip

@@ -623,7 +623,7 @@ for _task, _dest, _source_top in (
 
 def expert_waypoints(env, state) -> Waypoints:
     """The current waypoints of this env's task (tasks without an expert hold still)."""
-    h, d, v = env.handles, state.data, state.variant
+    h, d, v = env.handles_for(state.layout), state.data, state.variant
 
     def hold(h, data, variant):
         ee = data.site_xpos[h["ee_site"]]

@@ -1,7 +1,7 @@
 """Viewpoint re-rendering: a stored demonstration step seen again, from its own or from new camera poses.
 
 A step's observation is a pure function of the simulator state (qpos), the episode's scene parameters (task,
-variant, arm mount position, palette) and the third-person camera poses (`KitchenEnv.observe` renders from
+variant, arm mount position, palette, layout) and the third-person camera poses (`KitchenEnv.observe` renders from
 qpos), so the collector renders demos with `render_episode`, and viewpoint augmentation re-renders them with
 freshly jittered cameras: whole episodes at collection time (`rerender_episode`, `--rerender-views`) or the
 sampled steps of every training batch (`OnlineRerender`, `data.rerender_online`). The wrist camera moves with
@@ -25,20 +25,32 @@ RENDER_BATCH = 64  # steps rendered per device call (one compiled shape; the las
 
 @functools.lru_cache(maxsize=8)
 def _render_program(env: KitchenEnv, cameras: tuple[str, ...] | None = None):
-    """jit(vmap): (task, variant, mount_pos, palette, camera_poses, qpos, qvel) -> `env.observe` of `cameras`."""
+    """jit(vmap): (task, variant, mount_pos, palette, camera_poses, qpos, qvel, layout) -> `env.observe` of
+    `cameras`."""
 
-    def render_one(task, variant, mount_pos, palette, camera_poses, qpos, qvel):
-        state = env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel)
+    def render_one(task, variant, mount_pos, palette, camera_poses, qpos, qvel, layout):
+        state = env.state_from_record(task, variant, mount_pos, palette, camera_poses, qpos, qvel, layout)
         return env.observe(state, cameras=cameras)
 
     return jax.jit(jax.vmap(render_one))
 
 
 @functools.lru_cache(maxsize=4)
-def family_env(family: str, image_size: int, style: str = "seen", instances: str = "A") -> KitchenEnv:
-    """An env holding every task of a kitchen family (rendering needs only the scene, not the task's logic)."""
+def family_env(
+    family: str, image_size: int, style: str = "seen", instances: str = "A", layout_set: str = "fixed"
+) -> KitchenEnv:
+    """An env holding every task of a kitchen family (rendering needs only the scene, not the task's logic) and
+    every layout of `layout_set` ("fixed" or "varied", `KitchenEnv.layout_set`)."""
+    if layout_set not in ("fixed", "varied"):
+        raise ValueError(f"a scene's layout_set is 'fixed' or 'varied', got {layout_set!r}.")
     return make_env(sorted(t for t in TASKS if TASKS[t].family == family), image_size=image_size, style=style,
-                    instances=instances)  # fmt: skip
+                    instances=instances, layouts="fixed" if layout_set == "fixed" else "seen")  # fmt: skip
+
+
+def scene_env(scene: dict) -> KitchenEnv:
+    """The rendering env of a stored episode's `scene` (datasets written before layouts varied: the fixed one)."""
+    return family_env(scene["family"], scene["image_size"], scene["style"], scene["instances"],
+                      scene.get("layout_set", "fixed"))  # fmt: skip
 
 
 def render_episode(env: KitchenEnv, scene: dict, qpos: np.ndarray, qvel: np.ndarray, camera_poses: np.ndarray) -> dict:
@@ -55,7 +67,7 @@ def render_episode(env: KitchenEnv, scene: dict, qpos: np.ndarray, qvel: np.ndar
         rep = lambda x: np.broadcast_to(np.asarray(x), (RENDER_BATCH, *np.shape(x)))
         obs = jax.device_get(render(
             rep(task_index), rep(scene["variant"]), rep(scene["mount_pos"]), rep(scene["palette"]),
-            rep(camera_poses), q, v,
+            rep(camera_poses), q, v, rep(scene.get("layout", 0)),
         ))  # fmt: skip
         outs.append(jax.tree.map(lambda x, n=n: x[:n], obs))
     obs = jax.tree.map(lambda *xs: np.concatenate(xs), *outs)
@@ -84,7 +96,7 @@ def rerender_episode(dataset, episode_id: int, camera_poses: np.ndarray | None =
     with its own camera poses (None) or new ones [2, 4, 4]; the record layout, stacked over the steps."""
     meta = dataset.episodes[episode_id]
     scene = meta["scene"]
-    env = family_env(scene["family"], scene["image_size"], scene["style"], scene["instances"])
+    env = scene_env(scene)
     if camera_poses is None:
         poses = meta["camera"]["poses_mount_mujoco"]
         camera_poses = np.stack([np.asarray(poses[name], np.float32) for name in rig.THIRD_PERSON])
@@ -152,7 +164,8 @@ class OnlineRerender:
         groups: dict[tuple, list[int]] = {}
         for i in np.flatnonzero(chosen):
             scene = self.episodes[samples[i]["episode_id"]]["scene"]
-            key = (scene["family"], scene["image_size"], scene["style"], scene["instances"])
+            key = (scene["family"], scene["image_size"], scene["style"], scene["instances"],
+                   scene.get("layout_set", "fixed"))  # fmt: skip
             groups.setdefault(key, []).append(int(i))
         for key, members in groups.items():
             env = family_env(*key)
@@ -168,6 +181,7 @@ class OnlineRerender:
                     np.asarray([sc["palette"] for sc in scenes], np.int32),
                     poses[rows], np.stack([np.asarray(samples[i]["sim"]["qpos"], np.float32) for i in rows]),
                     np.stack([np.asarray(samples[i]["sim"]["qvel"], np.float32) for i in rows]),
+                    np.asarray([sc.get("layout", 0) for sc in scenes], np.int32),
                 ))  # fmt: skip
                 for k, i in enumerate(block):
                     cameras = dict(samples[i]["cameras"])
