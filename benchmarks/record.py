@@ -93,15 +93,16 @@ def check_clean(commit: str | None) -> None:
         )
 
 
-# Checked when a benchmark starts (each imports this module first), not only when it writes: a run of many
-# minutes is not spent on a record that would be refused.
-check_clean(source_commit())
+# The code a benchmark runs is the tree as it was when it started (each imports this module first): checked then,
+# so that a run of many minutes is not spent on a record that would be refused, and recorded as such even if the
+# tree changes while it runs.
+COMMIT = source_commit()
+check_clean(COMMIT)
 
 
 def write_record(name: str, payload: dict, path: pathlib.Path | None = None) -> pathlib.Path:
     """Writes benchmarks/results/<name>_<device>_<utc>.json (or overwrites `path`) and returns its path."""
-    commit = source_commit()
-    check_clean(commit)
+    commit = COMMIT
     RESULTS.mkdir(parents=True, exist_ok=True)
     hw = hardware()
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
