@@ -346,3 +346,23 @@ def _register_micro(name: str, geometry: GeometryConfig) -> None:
 
 for _name, _geometry in [("micro_kitchen_rgb", GeometryConfig()), ("micro_kitchen_pointmap", POINTMAP_EE)]:
     _register_micro(_name, _geometry)
+
+
+@register
+def micro_kitchen_state_only() -> TrainConfig:
+    """State-only baseline of the CPU micro-study: `micro_kitchen_rgb` with every camera off (`data.cameras_off`:
+    each image slot reaches the model as a missing camera, so it reads only the robot state and the prompt). What
+    proprioception alone achieves on the same demos: a vision arm that does no better is not using its cameras.
+    Command: `python train.py micro_kitchen_state_only --exp-name run1`. Hardware: 2-core CPU, as the RGB arm."""
+    config = get_config("micro_kitchen_rgb")
+    return dataclasses.replace(config, name="micro_kitchen_state_only",
+                               data=dataclasses.replace(config.data, cameras_off=True))  # fmt: skip
+
+
+@register
+def small_kitchen_state_only() -> TrainConfig:
+    """State-only baseline of the GPU study: `small_kitchen_rgb` with every camera off (`data.cameras_off`).
+    Command: `python train.py small_kitchen_state_only --exp-name run1` (needs kitchen_h50). Hardware: 1 H100."""
+    config = get_config("small_kitchen_rgb")
+    return dataclasses.replace(config, name="small_kitchen_state_only",
+                               data=dataclasses.replace(config.data, cameras_off=True))  # fmt: skip

@@ -14,17 +14,22 @@ from typing import Any
 from pointmap_jax.training.config import CollectRecipe
 
 BASELINES = ("expert", "zero", "random")
+BLIND_SUFFIX = "_blind"  # `<arm>_blind`: the arm's checkpoint evaluated with constant zero images and depth
 
 
 @dataclasses.dataclass(frozen=True)
 class Arm:
     """One trained policy: `config` (a registered training config) with `overrides`, pairs of a dotted
     TrainConfig field and its value (`("num_train_steps", 2000)`, `("schedule.decay_steps", 2000)`). The study
-    itself sets the data paths, the image size and the run directory."""
+    itself sets the data paths, the image size and the run directory. `protocols`: the camera protocols this arm is
+    evaluated under (None: the study's; a policy that reads no camera needs one); `blind`: whether it also gets
+    the blind control."""
 
     name: str
     config: str
     overrides: tuple[tuple[str, Any], ...] = ()
+    protocols: tuple[str, ...] | None = None
+    blind: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +39,10 @@ class Study:
     episodes per task and protocol, from the evaluation key stream (seed `eval_seed`), in the held-out kitchen
     styles and object instances (`eval_style`, `eval_instances`) as RoboCasa evaluates. baseline_protocols: the
     protocols the baselines run under (None: all; they read no camera, so one protocol already gives their
-    numbers, and the others check that). max_steps caps every task's horizon (smoke runs only)."""
+    numbers, and the others check that). max_steps caps every task's horizon. eval_layouts: the kitchens of the
+    evaluation ("fixed", or the held-out varied layouts "unseen" for demos collected with `layouts="seen"`); the
+    evaluation's robot placement deviates as the demos' (`demos.spawn_deviation_m`). blind_protocols: every arm is
+    also evaluated blind (`<arm>_blind`: constant zero images and depth, the scene as usual) under these."""
 
     name: str
     demos: CollectRecipe
@@ -49,6 +57,8 @@ class Study:
     baseline_protocols: tuple[str, ...] | None = None
     collect_batch: int = 32
     max_steps: int | None = None
+    eval_layouts: str = "fixed"
+    blind_protocols: tuple[str, ...] = ("fixed",)
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -139,4 +149,36 @@ def gpu_doors_drawers() -> Study:
         demos=CollectRecipe(tasks, episodes_per_task=50, camera_jitter="low", image_size=128),
         arms=arms, protocols=("fixed", "randomized", "unseen"), episodes=50, execute_steps=25,
         baseline_protocols=("fixed",), collect_batch=300,
+    )  # fmt: skip
+
+
+@register
+def cpu_drawers_varied() -> Study:
+    """CPU study where the policy must look: RGB vs EE-pointmap micro policies (1M parameters, pi0-style, from
+    scratch) on CloseDrawer and OpenDrawer in kitchens that vary as RoboCasa's do (10 training layouts: drawer
+    widths 0.425-0.7 m, module widths, door widths; RoboCasa365's spawn deviation, the robot +-0.15 m along the
+    counter and +-0.05 m towards it), so the drawer's place relative to the robot changes from episode to
+    episode and proprioception alone does not find it. Evaluated in the 2 held-out layouts and palettes along the
+    camera-shift sweep (fixed, the paper's `low` randomization of 5 cm / 3 deg, twice and three times that, the
+    held-out `unseen` placement), each arm against its blind self (constant zero images and depth) and a
+    state-only arm trained on the same demos, with the expert, zero and random policies as ceiling and floor.
+
+    Command: `python -m pointmap_jax.tools.study cpu_drawers_varied --out runs/cpu_drawers_varied`. Hardware:
+    2-core CPU, under 60 minutes for all stages. Sizing: 50 demos per task at 64 px with `low` camera jitter,
+    800 steps at batch 32 per vision arm (as `cpu_drawers`, which learns the drawers in that many), 400 for the
+    state-only arm (no image to learn from), 16 held-out scenes per task and protocol, each 16-action chunk
+    executed whole, horizons capped at 120 steps (twice the longest demo).
+    """
+    demos = CollectRecipe(("CloseDrawer", "OpenDrawer"), episodes_per_task=50, camera_jitter="low", image_size=64,
+                          layouts="seen", spawn_deviation_m=(0.15, 0.05))  # fmt: skip
+    arms = (
+        Arm("rgb", "micro_kitchen_rgb", _steps(800, 32)),
+        Arm("pointmap", "micro_kitchen_pointmap", _steps(800, 32)),
+        Arm("state_only", "micro_kitchen_state_only", _steps(400, 32), protocols=("fixed",), blind=False),
+    )
+    return Study(
+        name="cpu_drawers_varied", demos=demos, arms=arms,
+        protocols=("fixed", "randomized", "randomized_high", "randomized_extreme", "unseen"), episodes=16,
+        execute_steps=16, baseline_protocols=("fixed",), collect_batch=50, max_steps=120, eval_layouts="unseen",
+        blind_protocols=("fixed",),
     )  # fmt: skip

@@ -39,6 +39,7 @@ def to_model_batch(
     quantile: bool,
     action_dim: int,
     action_frame_camera: str | None = None,
+    cameras_off: bool = False,
 ) -> dict[str, np.ndarray]:
     """Stacks samples into the flat batch dict the train step consumes.
 
@@ -46,7 +47,7 @@ def to_model_batch(
     intrinsics/<slot> [B, 3, 3], cam_to_base/<slot> [B, 4, 4], ee_pos [B, 3], state [B, action_dim],
     tokenized_prompt(_mask) [B, L], and (when the samples have them) actions [B, H, action_dim]. A slot whose
     camera is absent gets zeros and mask False. With action_frame_camera, actions are rotated into that camera's
-    frame (OC-VLA) first.
+    frame (OC-VLA) first. With cameras_off (the state-only baseline) every slot is absent.
     """
     first = samples[0]["cameras"]
     batch: dict[str, np.ndarray] = {}
@@ -56,7 +57,7 @@ def to_model_batch(
         if unknown:
             raise ValueError(f"Sample cameras {unknown} are not mapped to an image slot ({dict(camera_slots)}).")
     for slot, name in camera_slots:
-        present = name is not None and all(name in s["cameras"] for s in samples)
+        present = not cameras_off and name is not None and all(name in s["cameras"] for s in samples)
         ref = first[name] if present else next(iter(first.values()))
         for field in ("rgb", "depth", "intrinsics", "cam_to_base"):
             key = "image" if field == "rgb" else field

@@ -24,6 +24,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--style", default="unseen", choices=("seen", "unseen"), help="kitchen palettes")
     parser.add_argument("--instances", default="B", choices=("A", "B"), help="object instance split")
     parser.add_argument("--videos", type=int, default=0, help="episodes per task written to OUT/videos as mp4")
+    parser.add_argument("--ablate", default="none", choices=rollout.ABLATIONS,
+                        help="'images': the blind control, constant zero RGB and depth to the policy")  # fmt: skip
+    parser.add_argument("--layouts", default="fixed", choices=("fixed", "seen", "unseen"),
+                        help="kitchen layouts (sim.layouts): the default, or varied training / held-out")  # fmt: skip
+    parser.add_argument("--spawn-deviation", type=float, nargs=2, default=(0.0, 0.0), metavar=("ALONG_M", "TOWARDS_M"),
+                        help="robot placement deviation half-ranges; RoboCasa365's: 0.15 0.05")  # fmt: skip
     parser.add_argument("--tokenizer", help="PaliGemma SentencePiece model, for checkpoints that take text prompts")
     parser.add_argument("--out", default="eval_out")
     parser.add_argument("--wandb", action="store_true", help="also log the table and videos to Weights & Biases")
@@ -77,7 +83,8 @@ def main(argv=None) -> dict:
     config = rollout.EvalConfig(
         tasks=tables.resolve_tasks(args.tasks), episodes=args.episodes, cameras=args.cameras,
         execute_steps=args.execute_steps, seed=args.seed, image_size=args.image_size, max_steps=args.max_steps,
-        style=args.style, instances=args.instances, videos=args.videos,
+        style=args.style, instances=args.instances, videos=args.videos, ablate=args.ablate, layouts=args.layouts,
+        spawn_deviation_m=tuple(args.spawn_deviation),
     )  # fmt: skip
     policy, prompt_fn = (args.policy, None) if args.policy else load_policy(args.checkpoint, args.tokenizer)
     start = time.perf_counter()

@@ -1,6 +1,8 @@
 """Report figures drawn with Pillow alone (no plotting stack to install on a bare GPU machine): a grouped bar
-chart with interval whiskers (success per policy and camera protocol) and a line chart (training loss)."""
+chart with interval whiskers (success per policy and camera protocol), a line chart (training loss) and a sweep
+chart (success against an ordered setting, e.g. the camera shift, one line per policy with its intervals)."""
 
+import itertools
 import math
 import pathlib
 from collections.abc import Mapping, Sequence
@@ -129,5 +131,53 @@ def line_chart(
             draw.ellipse([px - 3, py - 3, px + 3, py + 3], fill=PALETTE[i % len(PALETTE)])
         else:
             draw.line(points, fill=PALETTE[i % len(PALETTE)], width=2)
+    _legend(draw, names, x1 + 12, y0, fonts)
+    image.save(path)
+
+
+def sweep_chart(
+    path: str | pathlib.Path, steps: Sequence[str], series: Mapping[str, Sequence[tuple | None]], *, title: str,
+    x_label: str, y_label: str = "success (%)", y_max: float = 100.0, dashed: Sequence[str] = (),
+    size: tuple[int, int] = (900, 460),
+) -> None:  # fmt: skip
+    """series[name][k] = (value, low, high) at the k-th of the ordered `steps` (x labels), or None where not
+    measured; one line per series through its measured steps, whiskers from low to high. Series named in
+    `dashed` are drawn as dashed lines (controls, e.g. a blind policy)."""
+    fonts = {"small": _font(13), "title": _font(16)}
+    names = list(series)
+    legend_w = 20 + max((ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(s, font=fonts["small"]) for s in names),
+                        default=0)  # fmt: skip
+    image = Image.new("RGB", size, "white")
+    draw = ImageDraw.Draw(image)
+    box = (_MARGIN["left"], _MARGIN["top"], size[0] - _MARGIN["right"] - legend_w - 10, size[1] - _MARGIN["bottom"])
+    x0, y0, x1, y1 = box
+    _axes(draw, box, (0, y_max), y_label, title, fonts, _nice_ticks(0, y_max))
+    slot = (x1 - x0) / max(len(steps), 1)
+    xs = [x0 + slot * (k + 0.5) for k in range(len(steps))]
+    for x, label in zip(xs, steps, strict=True):
+        for j, line in enumerate(label.split("\n")):
+            w = draw.textlength(line, font=fonts["small"])
+            draw.text((x - w / 2, y1 + 6 + 15 * j), line, fill="black", font=fonts["small"])
+    draw.text(((x0 + x1) / 2 - draw.textlength(x_label, font=fonts["small"]) / 2, y1 + 38), x_label, fill="black",
+              font=fonts["small"])  # fmt: skip
+    to_y = lambda v: y1 - v / y_max * (y1 - y0)
+    for i, name in enumerate(names):
+        colour = PALETTE[i % len(PALETTE)]
+        offset = (i - (len(names) - 1) / 2) * min(6.0, slot / (2 * max(len(names), 1)))  # whiskers side by side
+        points = [(xs[k] + offset, cell) for k, cell in enumerate(series[name]) if cell is not None]
+        line = [(x, to_y(cell[0])) for x, cell in points]
+        for a, b in itertools.pairwise(line):
+            if name in dashed:
+                for t in range(0, 10, 2):
+                    draw.line([(a[0] + (b[0] - a[0]) * t / 10, a[1] + (b[1] - a[1]) * t / 10),
+                               (a[0] + (b[0] - a[0]) * (t + 1) / 10, a[1] + (b[1] - a[1]) * (t + 1) / 10)],
+                              fill=colour, width=2)  # fmt: skip
+            else:
+                draw.line([a, b], fill=colour, width=2)
+        for x, (value, low, high) in points:
+            draw.line([(x, to_y(low)), (x, to_y(high))], fill=colour, width=1)
+            for y in (to_y(low), to_y(high)):
+                draw.line([(x - 3, y), (x + 3, y)], fill=colour, width=1)
+            draw.ellipse([x - 3, to_y(value) - 3, x + 3, to_y(value) + 3], fill=colour)
     _legend(draw, names, x1 + 12, y0, fonts)
     image.save(path)

@@ -163,7 +163,10 @@ def model_observation(env: KitchenEnv, obs: dict, i: int, ablate: str = "none") 
         for c in env.cameras
     }
     ee_pos = np.asarray(obs["ee_pos"][i], np.float32)
-    state = kitchen_state(ee_pos, np.asarray(obs["ee_quat"][i]), np.asarray(obs["gripper"][i]))
+    if "state" in obs:  # the whole batch's, computed at once (one call instead of one per env)
+        state = np.asarray(obs["state"][i])
+    else:
+        state = kitchen_state(ee_pos, np.asarray(obs["ee_quat"][i]), np.asarray(obs["gripper"][i]))
     return {"cameras": cameras, "state": state, "ee_pos": ee_pos}
 
 
@@ -227,6 +230,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         chunk = jnp.zeros((n, config.execute_steps, 7))
         if kind == "model":
             obs = jax.device_get(observe(state))
+            obs["state"] = kitchen_state(obs["ee_pos"], obs["ee_quat"], obs["gripper"])
             actions = np.zeros((n, config.execute_steps, 7), np.float32)
             requests = []
             for i in range(n) if batched else np.flatnonzero(live):

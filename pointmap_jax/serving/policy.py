@@ -81,6 +81,7 @@ class Policy:
         data = self.assets.get("data", {})
         self.image_size = int(data.get("image_size", 224))
         self.action_frame_camera = data.get("action_frame_camera") if data.get("action_frame") == "camera" else None
+        self.cameras_off = bool(data.get("cameras_off", False))  # a state-only checkpoint
         graphdef, state = nnx.split(model, nnx.Param)
         self._params = state
         self._key = jax.random.key(seed)
@@ -263,7 +264,7 @@ class Policy:
         samples = [self._validate(obs) for obs in observations]
         batch = to_model_batch(
             samples, camera_slots=self.camera_slots, stats=self.stats, quantile=self.quantile,
-            action_dim=self.config.action_dim,
+            action_dim=self.config.action_dim, cameras_off=self.cameras_off,
         )  # fmt: skip
         shape = (len(samples), self.config.action_horizon, self.config.action_dim)
         if noise is None:
@@ -283,7 +284,7 @@ class Policy:
         sample = self._validate(obs)
         batch = to_model_batch(
             [sample], camera_slots=self.camera_slots, stats=self.stats, quantile=self.quantile,
-            action_dim=self.config.action_dim,
+            action_dim=self.config.action_dim, cameras_off=self.cameras_off,
         )  # fmt: skip
         noise = obs.get("noise")
         shape = (1, self.config.action_horizon, self.config.action_dim)

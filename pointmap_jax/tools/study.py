@@ -46,6 +46,11 @@ log = logging.getLogger(__name__)
 EX_TEMPFAIL = 75  # the study stopped inside its budget: run the same command again
 STAGES = ("collect", "stats", "train", "eval", "report")
 _CHECKPOINT_RESERVE_S = 20.0  # kept back from a training stage's deadline for its last checkpoint
+# The camera-shift sweep's protocols in the order of their shift, and their x labels (results_shift.png).
+SHIFT_SWEEP = ("fixed", "randomized", "randomized_high", "randomized_extreme", "unseen")
+SHIFT_LABELS = {"fixed": "fixed\n0 cm, 0 deg", "randomized": "randomized (low)\n5 cm, 3 deg",
+                "randomized_high": "high\n10 cm, 6 deg", "randomized_extreme": "extreme\n15 cm, 9 deg",
+                "unseen": "unseen\nleft cam +41 cm"}  # fmt: skip
 
 
 class OutOfBudget(Exception):
@@ -73,9 +78,14 @@ def validate_study(study: Study) -> None:
     unknown = [t for t in study.tasks if t not in tables.TASK_CATEGORY]
     if unknown or not study.tasks:
         raise ValueError(f"study {study.name!r}: unknown tasks {unknown}; choose from {list(tables.ALL_TASKS)}.")
+    from pointmap_jax.sim.layouts import LAYOUTS
+
+    if study.eval_layouts not in LAYOUTS:
+        raise ValueError(f"study {study.name!r}: eval_layouts {study.eval_layouts!r} is not among {list(LAYOUTS)}.")
     for field, values, choices in (
         ("protocols", study.protocols, sorted(CAMERA_PROTOCOLS)),
         ("baseline_protocols", study.baseline_protocols or (), study.protocols),
+        ("blind_protocols", study.blind_protocols, study.protocols),
         ("baselines", study.baselines, list(BUILTIN_POLICIES)),
     ):
         bad = [v for v in values if v not in choices]
@@ -85,11 +95,18 @@ def validate_study(study: Study) -> None:
         raise ValueError(f"study {study.name!r} has no arms; give at least one Arm(name, training config).")
     arm_names = [arm.name for arm in study.arms]
     reserved = set(arm_names) & set(registry.BASELINES)
-    if len(set(arm_names)) != len(arm_names) or reserved:
+    blind = [n for n in arm_names if n.endswith(registry.BLIND_SUFFIX)]
+    if len(set(arm_names)) != len(arm_names) or reserved or blind:
         raise ValueError(
-            f"study {study.name!r}: arm names {arm_names} must be unique and not {list(registry.BASELINES)}."
+            f"study {study.name!r}: arm names {arm_names} must be unique, not {list(registry.BASELINES)} and not end "
+            f"in {registry.BLIND_SUFFIX!r} (the blind control's names)."
         )
     for arm in study.arms:
+        bad = sorted(set(arm.protocols or ()) - set(study.protocols))
+        if bad:
+            raise ValueError(
+                f"study {study.name!r}, arm {arm.name!r}: protocols {bad} are not among {study.protocols}."
+            )
         if not arm.name.replace("_", "").replace("-", "").isalnum():
             raise ValueError(f"arm name {arm.name!r}: use letters, digits, '_' and '-' (it names files).")
         try:
@@ -184,7 +201,8 @@ def _collect(study: Study, out: pathlib.Path, stages: Stages, budget: Budget, pr
         summary = collect(
             list(recipe.tasks), recipe.episodes_per_task, recipe.camera_jitter, out / "data",
             image_size=recipe.image_size, batch=study.collect_batch, seed=recipe.seed,
-            rerender_views=recipe.rerender_views, progress=progress, deadline=budget.deadline,
+            rerender_views=recipe.rerender_views, progress=progress, deadline=budget.deadline, layouts=recipe.layouts,
+            spawn_deviation_m=recipe.spawn_deviation_m,
         )  # fmt: skip
     except OutOfTime as err:
         stages.record("collect", time.monotonic() - start, False)
@@ -246,10 +264,21 @@ def _train(study: Study, arm, out: pathlib.Path, stages: Stages, budget: Budget)
 
 
 def _eval_units(study: Study) -> list[tuple[str, str]]:
-    """(policy, protocol) pairs in the order they run: the baselines, then the arms protocol by protocol (a
-    study cut short still compares every arm on the protocols it reached)."""
+    """(policy, protocol) pairs in the order they run: the baselines, then the arms protocol by protocol, each
+    protocol's blind controls after its arms (a study cut short still compares every arm, and its blind self, on
+    the protocols it reached)."""
     units = [(b, p) for b in study.baselines for p in (study.baseline_protocols or study.protocols)]
-    return units + [(arm.name, p) for p in study.protocols for arm in study.arms]
+    for p in study.protocols:
+        units += [(arm.name, p) for arm in study.arms if p in (arm.protocols or study.protocols)]
+        if p in study.blind_protocols:
+            units += [(arm.name + registry.BLIND_SUFFIX, p) for arm in study.arms if arm.blind]
+    return units
+
+
+def policy_names(study: Study) -> list[str]:
+    """The report's rows: the arms, their blind controls, the baselines."""
+    blind = [arm.name + registry.BLIND_SUFFIX for arm in study.arms if arm.blind] if study.blind_protocols else []
+    return [arm.name for arm in study.arms] + blind + list(study.baselines)
 
 
 def _evaluate(study: Study, policy_name: str, protocol: str, out: pathlib.Path, stages: Stages, budget: Budget,
@@ -267,8 +296,10 @@ def _evaluate(study: Study, policy_name: str, protocol: str, out: pathlib.Path, 
     budget.check(stage, needs_s=max(like, default=0.0))
     start = time.monotonic()
     prompt_fn = None
+    blind = model and policy_name.endswith(registry.BLIND_SUFFIX)
     if model:
-        arm = next(a for a in study.arms if a.name == policy_name)
+        arm_name = policy_name.removesuffix(registry.BLIND_SUFFIX) if blind else policy_name
+        arm = next(a for a in study.arms if a.name == arm_name)
         checkpoint = out / stages.get(f"train/{arm.name}")["checkpoint"]
         policy, prompt_fn = load_policy(str(checkpoint))
         policy.reseed(study.eval_seed)  # the same noise whether or not this process evaluated something before
@@ -277,7 +308,8 @@ def _evaluate(study: Study, policy_name: str, protocol: str, out: pathlib.Path, 
     config = rollout.EvalConfig(
         tasks=study.tasks, episodes=study.episodes, cameras=protocol, execute_steps=study.execute_steps,
         seed=study.eval_seed, image_size=study.demos.image_size, max_steps=study.max_steps, style=study.eval_style,
-        instances=study.eval_instances,
+        instances=study.eval_instances, ablate="images" if blind else "none", layouts=study.eval_layouts,
+        spawn_deviation_m=study.demos.spawn_deviation_m,
     )  # fmt: skip
     episodes = rollout.evaluate(config, policy, progress=progress, prompt_fn=prompt_fn)
     for ep in episodes:
@@ -358,7 +390,7 @@ def write_report(study: Study, out: pathlib.Path, stages: Stages | None = None) 
         path = out / "eval" / f"{policy}__{protocol}.json"
         if path.exists():
             episodes += json.loads(path.read_text())
-    policies = [arm.name for arm in study.arms] + list(study.baselines)
+    policies = policy_names(study)
     summary: dict[str, dict] = {}
     for policy in policies:
         for protocol in study.protocols:
@@ -373,7 +405,7 @@ def write_report(study: Study, out: pathlib.Path, stages: Stages | None = None) 
     results = {
         "study": study.name, "spec": dataclasses.asdict(study), "tasks": list(study.tasks),
         "protocols": list(study.protocols), "policies": policies, "summary": summary, "training": training,
-        "scenes": _scene_check(out, episodes), "episodes": episodes,
+        "scenes": _scene_check(out, episodes), "vision": vision_check(study, summary), "episodes": episodes,
     }  # fmt: skip
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "results.md").write_text(_markdown(study, results, (stages or Stages(out)).all()))
@@ -382,10 +414,47 @@ def write_report(study: Study, out: pathlib.Path, stages: Stages | None = None) 
     plots.grouped_bars(out / "results.png", list(study.protocols), policies, bars,
                        title=f"{study.name}: success over {len(study.tasks)} tasks x {study.episodes} episodes "
                        "(95% Wilson intervals)")  # fmt: skip
+    sweep = [p for p in SHIFT_SWEEP if p in study.protocols]
+    if len(sweep) > 1:
+        series = {policy: [bars.get((policy, p)) for p in sweep] for policy in policies
+                  if any((policy, p) in bars for p in sweep) and policy not in ("zero", "random")}  # fmt: skip
+        for policy in [p for p in series if p.endswith(registry.BLIND_SUFFIX) or p == "expert"]:
+            # the controls read no camera: their one measured protocol stands for every step of the sweep
+            measured = next(cell for cell in series[policy] if cell is not None)
+            series[policy] = [measured] * len(sweep)
+        plots.sweep_chart(out / "results_shift.png", [SHIFT_LABELS[p] for p in sweep], series,
+                          title=f"{study.name}: success against the camera shift (95% Wilson intervals)",
+                          x_label="third-person camera shift (per-axis std of position / rotation; unseen: one "
+                          "held-out placement)", dashed=[p for p in series if p.endswith(registry.BLIND_SUFFIX)
+                                                        or p == "expert"])  # fmt: skip
     losses = {name: ([r["step"] for r in rows], [r["loss"] for r in rows]) for name, rows in curves.items()}
     plots.line_chart(out / "training.png", losses, title=f"{study.name}: training loss", x_label="step",
                      y_label="flow-matching loss", log_y=True)  # fmt: skip
     return results
+
+
+def vision_check(study: Study, summary: dict) -> dict:
+    """Per arm and blind protocol: the arm's average success, its blind self's, their ratio and a verdict in
+    words: `uses its cameras` when the arm's 95% interval lies above the blind one's, `not using its cameras`
+    when it does no better than blind, else `inconclusive` (the intervals overlap)."""
+    out: dict[str, dict] = {}
+    for arm in study.arms:
+        for protocol in study.blind_protocols:
+            seen = summary.get(arm.name, {}).get(protocol)
+            blind = summary.get(arm.name + registry.BLIND_SUFFIX, {}).get(protocol)
+            if seen is None or blind is None:
+                continue
+            a, b = seen["average"], blind["average"]
+            if a["success_rate"] <= b["success_rate"]:
+                verdict = "not using its cameras: it does no better than its blind self"
+            elif a["ci95"][0] > b["ci95"][1]:
+                verdict = "uses its cameras: its interval lies above its blind self's"
+            else:
+                verdict = "inconclusive: better than its blind self, but the intervals overlap"
+            ratio = a["success_rate"] / b["success_rate"] if b["success_rate"] > 0 else None
+            out.setdefault(arm.name, {})[protocol] = {"success_rate": a["success_rate"], "blind": b["success_rate"],
+                                                      "ratio": ratio, "verdict": verdict}  # fmt: skip
+    return out
 
 
 def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
@@ -418,6 +487,14 @@ def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
                 cells = [_cell(summary[policy][p]["categories"][category]) if category in summary.get(policy, {}).get(
                     p, {}).get("categories", {}) else "-" for p in study.protocols]  # fmt: skip
                 lines.append(f"| {category} | {policy} | {' | '.join(cells)} |")
+    if results["vision"]:
+        lines += ["", "Vision check (each arm against its blind self: the same checkpoint fed constant zero images "
+                  "and depth while the scene runs as usual):", ""]  # fmt: skip
+        for arm, by_protocol in results["vision"].items():
+            for protocol, v in by_protocol.items():
+                ratio = "" if v["ratio"] is None else f", {v['ratio']:.1f}x"
+                lines.append(f"- `{arm}`, {protocol} cameras: {100 * v['success_rate']:.1f}% against "
+                             f"{100 * v['blind']:.1f}% blind{ratio}: {v['verdict']}.")  # fmt: skip
     lines += ["", "Training:", "", "| arm | config | steps | final loss |", "| --- | --- | ---: | ---: |"]
     for name, t in results["training"].items():
         lines.append(f"| {name} | `{t['config']}` | {t['steps']} | {t['final_loss']:.4f} |")

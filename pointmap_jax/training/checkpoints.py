@@ -45,6 +45,7 @@ def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict
             "image_size": config.data.image_size,
             "action_frame": config.data.action_frame,
             "action_frame_camera": config.data.action_frame_camera,
+            "cameras_off": config.data.cameras_off,
         },
         # how prompts were tokenized: serving must tokenize (and put the state into the prompt) the same way
         "tokenizer": {"kind": "paligemma"}

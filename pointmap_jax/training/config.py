@@ -27,6 +27,8 @@ class CollectRecipe:
     image_size: int = 128
     rerender_views: int = 0  # extra copies of every demo re-rendered from freshly jittered third-person cameras
     seed: int = 0
+    layouts: str = "fixed"  # kitchen layouts of the demos: "fixed" or the varied training layouts "seen" (sim.layouts)
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # robot placement deviation (sim.env.make_env)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +43,9 @@ class DataConfig:
     `rerender_online`: the probability that a training sample's third-person cameras are rendered again from its
     stored simulator state with poses freshly drawn at `rerender_jitter` (viewpoint augmentation, simulated
     kitchen data only; `sim.rerender.OnlineRerender`); `collect.rerender_views` does the same once, offline.
+    `cameras_off`: the state-only baseline: every image slot reaches the model as a missing camera (zero image,
+    mask False, so no camera token is attended to), in training and in serving; the model reads the robot state
+    and the prompt alone.
     """
 
     kind: Literal["synthetic", "rlds"] = "synthetic"
@@ -56,6 +61,7 @@ class DataConfig:
     augment: bool = False
     rerender_online: float = 0.0
     rerender_jitter: str = "low"
+    cameras_off: bool = False
     loader_threads: int = 8  # grain read threads (decoding PNG / zlib records)
     seed: int = 0
 

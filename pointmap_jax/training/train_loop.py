@@ -90,7 +90,8 @@ def make_dataset(config: TrainConfig):
             recipe = data.collect
             log.info("dataset %s missing: collecting %s", data.path, recipe)
             collect(list(recipe.tasks), recipe.episodes_per_task, recipe.camera_jitter, data.path,
-                    image_size=recipe.image_size, seed=recipe.seed, rerender_views=recipe.rerender_views)  # fmt: skip
+                    image_size=recipe.image_size, seed=recipe.seed, rerender_views=recipe.rerender_views,
+                    layouts=recipe.layouts, spawn_deviation_m=recipe.spawn_deviation_m)  # fmt: skip
         dataset = DemoDataset(data.path, horizon=model.action_horizon)
         state, actions = dataset.index["state"], dataset.index["action"]
     else:
@@ -182,7 +183,7 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         process_count=jax.process_count(), camera_slots=config.data.camera_slots, stats=stats,
         quantile=config.model.pi05, action_dim=config.model.action_dim,
         action_frame_camera=config.data.action_frame_camera if config.data.action_frame == "camera" else None,
-        augment_samples=_online_rerender(config, dataset),
+        cameras_off=config.data.cameras_off, augment_samples=_online_rerender(config, dataset),
     )  # fmt: skip
 
     with jax.set_mesh(mesh):
