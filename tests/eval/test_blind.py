@@ -13,8 +13,8 @@ TARGET = np.asarray([0.55, -0.10, 0.35])  # base frame, m: a reachable point in 
 
 
 class Spy:
-    """A stub policy with the `infer` interface: a P-controller of the hand towards a target point, for 25
-    steps. `reads_images`: the target's height follows the mean brightness of the left camera's image. Every
+    """A stub policy with the `infer` interface: 25 equal steps that take the hand to a target point (each
+    action moves it by at most 0.05 m). `reads_images`: the target's height follows the mean brightness of the left camera's image. Every
     request it receives is kept."""
 
     def __init__(self, reads_images: bool):
@@ -25,7 +25,7 @@ class Spy:
         target = TARGET.copy()
         if self.reads_images:
             target[2] += 0.3 * float(np.mean(obs["cameras"]["agentview_left"]["rgb"])) / 255.0
-        step = np.clip((target - obs["ee_pos"]) / 0.05, -1.0, 1.0)
+        step = np.clip((target - obs["ee_pos"]) / (0.05 * 25), -1.0, 1.0)
         return {"actions": np.tile(np.concatenate([step, np.zeros(3), [-1.0]]), (25, 1))}
 
 
