@@ -132,23 +132,32 @@ def cpu_drawers() -> Study:
 
 @register
 def gpu_doors_drawers() -> Study:
-    """GPU study: RGB vs EE-pointmap small policies (61M parameters, from scratch) on the 6 Doors + Drawers tasks,
-    trained on 50 demos per task (128 px, `low` camera jitter), evaluated with fixed, randomized and unseen cameras,
-    50 held-out scenes per task (unseen palettes and object instances), against the expert, zero and random
-    policies (these read no camera, so they run once, with fixed cameras).
+    """GPU study: RGB vs EE-pointmap small policies (61M parameters, from scratch) on the 6 Doors + Drawers tasks in
+    kitchens that vary (10 training layouts, RoboCasa365's spawn deviation; see `cpu_drawers_varied`), trained on
+    50 demos per task (128 px, `low` camera jitter), evaluated in the 2 held-out layouts and palettes along the
+    camera-shift sweep (fixed, `low`, twice and three times `low`, the held-out `unseen` placement), 30 held-out
+    scenes per task and protocol, each arm against its blind self, a state-only arm on the same demos, and the
+    expert, zero and random policies (these read no camera, so they run once, with fixed cameras).
 
     Command: `python -m pointmap_jax.tools.study gpu_doors_drawers --out runs/gpu_doors_drawers --budget-s 540`,
-    repeated until it exits 0 (each call stops cleanly inside its budget; the next resumes). Hardware: one H100
-    80 GB, sized for one ~25-minute slot of GPU time.
+    repeated until it exits 0 (each call stops cleanly inside its budget; the next resumes; `scripts/gpu_run.sh`
+    does this as its study stage). Hardware: one H100 80 GB; sized to fit one ~25-minute lease (an estimate: not
+    yet run on a GPU). `--dry` runs a tiny version of it on any machine.
     """
     gpu = (("data.loader_threads", 16),)
-    arms = tuple(Arm(kind, f"small_kitchen_{kind}", _steps(2_000, 64) + gpu) for kind in ("rgb", "pointmap"))
+    arms = (
+        Arm("rgb", "small_kitchen_rgb", _steps(1_500, 64) + gpu),
+        Arm("pointmap", "small_kitchen_pointmap", _steps(1_500, 64) + gpu),
+        Arm("state_only", "small_kitchen_state_only", _steps(500, 64) + gpu, protocols=("fixed",), blind=False),
+    )
     tasks = ("CloseDoubleDoor", "CloseSingleDoor", "OpenDoubleDoor", "OpenSingleDoor", "CloseDrawer", "OpenDrawer")
+    demos = CollectRecipe(tasks, episodes_per_task=50, camera_jitter="low", image_size=128, layouts="seen",
+                          spawn_deviation_m=(0.15, 0.05))  # fmt: skip
     return Study(
-        name="gpu_doors_drawers",
-        demos=CollectRecipe(tasks, episodes_per_task=50, camera_jitter="low", image_size=128),
-        arms=arms, protocols=("fixed", "randomized", "unseen"), episodes=50, execute_steps=25,
-        baseline_protocols=("fixed",), collect_batch=300,
+        name="gpu_doors_drawers", demos=demos, arms=arms,
+        protocols=("fixed", "randomized", "randomized_high", "randomized_extreme", "unseen"), episodes=30,
+        execute_steps=25, baseline_protocols=("fixed",), collect_batch=300, eval_layouts="unseen",
+        blind_protocols=("fixed",),
     )  # fmt: skip
 
 

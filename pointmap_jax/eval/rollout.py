@@ -88,7 +88,8 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
             {"task": name, "seed": seeds.episode_seed("eval", config.seed, name, i)} for i in range(config.episodes)
         ]
     keys = jnp.concatenate(keys)
-    state = _batched_reset(env, CAMERA_PROTOCOLS[config.cameras])(keys, jnp.asarray(task_ids, jnp.int32))
+    jitter = jnp.asarray(rig.JITTER[CAMERA_PROTOCOLS[config.cameras]], jnp.float32)
+    state = _batched_reset(env)(keys, jnp.asarray(task_ids, jnp.int32), jitter)
     if config.cameras == "unseen":
         unseen = jnp.stack([jnp.asarray(rig.unseen_pose(name)) for name in rig.THIRD_PERSON])
         state = state.replace(camera_poses=jnp.broadcast_to(unseen, state.camera_poses.shape))
@@ -143,8 +144,11 @@ def _batched_observe(env: KitchenEnv):
 
 
 @functools.lru_cache(maxsize=8)
-def _batched_reset(env: KitchenEnv, camera_jitter: str):
-    return jax.jit(jax.vmap(lambda key, task: env.reset(key, task, camera_jitter=camera_jitter)))
+def _batched_reset(env: KitchenEnv):
+    """jit(keys [B], tasks [B], jitter [2] = (pos std m, rot std deg)) -> states: the jitter is traced, so every
+    camera protocol of a sweep shares one compiled reset."""
+    return jax.jit(jax.vmap(lambda key, task, jitter: env.reset(key, task, camera_jitter=(jitter[0], jitter[1])),
+                            in_axes=(0, 0, None)))  # fmt: skip
 
 
 def model_observation(env: KitchenEnv, obs: dict, i: int, ablate: str = "none") -> dict:

@@ -54,11 +54,15 @@ def unseen_pose(name: str) -> np.ndarray:
     return np.asarray(geo.make_pose(geo.euler_xyz_to_mat(euler), jnp.asarray(pose[:3, 3] + np.asarray(d_pos))))
 
 
-def sample_third_person_poses(key: jax.Array, level: str, batch: int | None = None) -> dict[str, jax.Array]:
-    """Per-episode jittered mount_from_camera poses [(batch,) 4, 4] of the third-person cameras."""
-    if level not in JITTER:
-        raise ValueError(f"camera jitter must be one of {sorted(JITTER)}, got {level!r}.")
-    pos_std, rot_std = JITTER[level]
+def sample_third_person_poses(key: jax.Array, level: str | tuple, batch: int | None = None) -> dict[str, jax.Array]:
+    """Per-episode jittered mount_from_camera poses [(batch,) 4, 4] of the third-person cameras. `level`: a
+    JITTER name, or its (pos std m, rot std deg) pair itself (arrays may be traced: one compiled program then
+    draws at every level, with the same values as the named level's)."""
+    if isinstance(level, str):
+        if level not in JITTER:
+            raise ValueError(f"camera jitter must be one of {sorted(JITTER)}, got {level!r}.")
+        level = JITTER[level]
+    pos_std, rot_std = level
     out = {}
     for i, name in enumerate(THIRD_PERSON):
         pose = jnp.asarray(reference_pose(name))

@@ -217,13 +217,16 @@ class KitchenEnv:
             rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles["category_rgb"])[state.variant])
         return rgba
 
-    def reset(self, key: jax.Array, task: jax.Array | None = None, camera_jitter: str | None = None) -> EnvState:
+    def reset(
+        self, key: jax.Array, task: jax.Array | None = None, camera_jitter: str | tuple | None = None
+    ) -> EnvState:
         """A new episode: the task (uniform over env.tasks unless `task` gives its index), the layout (uniform
         over the env's `layouts`), the task's variant and fixture state, the robot at the task's anchor (plus
         the spawn deviation, uniform within +-`spawn_deviation_m`) with RoboCasa's arm reset pose and init
         noise, a palette of the env's style, and this episode's third-person camera poses, drawn at
-        `camera_jitter` (default: the env's). The jitter changes only the poses: one env (and its compiled step
-        and observe) serves every level."""
+        `camera_jitter` (default: the env's; a level name or its (pos std m, rot std deg) pair, which may be
+        traced). The jitter changes only the poses: one env (and its compiled step and observe) serves every
+        level."""
         k_task, k_init, k_noise, k_cam, k_palette, k_next = jax.random.split(key, 6)
         if task is None:
             task = jax.random.randint(k_task, (), 0, len(self.tasks))
@@ -258,7 +261,7 @@ class KitchenEnv:
             .set(self.arm.gripper_open)
         )
         jitter = self.camera_jitter if camera_jitter is None else camera_jitter
-        if jitter not in rig.JITTER:
+        if isinstance(jitter, str) and jitter not in rig.JITTER:
             raise ValueError(f"camera_jitter must be one of {sorted(rig.JITTER)}, got {jitter!r}.")
         poses = rig.sample_third_person_poses(k_cam, jitter)
         state = state.replace(data=data.replace(ctrl=ctrl),

@@ -244,14 +244,12 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         # functions of the step, so prefetching changes no result, and the loop waits only on a slower loader.
         batches = loader.iterate(start, config.num_train_steps, num_threads=config.data.loader_threads)
         step_began = time.monotonic()
-        for step in pbar:
-            local = next(batches)
-            if step == start and is_main and config.logging.save_camera_views:
-                _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
-                tracker.image("camera_views", run_dir / "camera_views.png", step=step)
-            state, info = train_step(state, sharding.put_batch(local, mesh), rng)
-            loss = float(info["loss"])
-            grad_norm = float(info["grad_norm"])
+
+        def finish(step: int, info: dict) -> None:
+            """Host work for a step the device has finished (or is finishing): the non-finite check and, at the
+            log interval, the metrics record. Reading `info` waits for that step only."""
+            nonlocal last_log
+            loss, grad_norm = float(info["loss"]), float(info["grad_norm"])
             if not (math.isfinite(loss) and math.isfinite(grad_norm)):
                 checkpointer.close()
                 raise TrainingError(
@@ -283,12 +281,31 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
                         log.info("step %d/%d loss %.4f grad_norm %.3g lr %.2e %.3f s/step %.1f samples/s",
                                  done, config.num_train_steps, loss, grad_norm, record["learning_rate"], dt,
                                  record["samples_per_s"])  # fmt: skip
+
+        # One step in flight: step n+1 is dispatched before step n's metrics are read, so the host's wait for a
+        # step's loss (the non-finite check) overlaps the next step on the device instead of stalling dispatch.
+        # A step is checked before any checkpoint that contains it is written, so a saved state is always finite.
+        pending = None
+        for step in pbar:
+            local = next(batches)
+            if step == start and is_main and config.logging.save_camera_views:
+                _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
+                tracker.image("camera_views", run_dir / "camera_views.png", step=step)
+            state, info = train_step(state, sharding.put_batch(local, mesh), rng)
+            if pending is not None:
+                finish(*pending)
+            pending = (step, info)
+            done = step + 1
             now = time.monotonic()
             out_of_time = deadline is not None and done < config.num_train_steps and now + (now - step_began) > deadline
             step_began = now
-            if config.checkpoint.enabled and (
+            save = config.checkpoint.enabled and (
                 done % config.checkpoint.save_interval == 0 or done == config.num_train_steps or out_of_time
-            ):
+            )
+            if save or out_of_time or done == config.num_train_steps:
+                finish(*pending)
+                pending = None
+            if save:
                 checkpointer.save(done, state, assets)
             if out_of_time:
                 log.info("stopping at step %d of %d: the deadline is near (resume to continue)", done,

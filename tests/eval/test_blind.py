@@ -14,8 +14,8 @@ TARGET = np.asarray([0.55, -0.10, 0.35])  # base frame, m: a reachable point in 
 
 class Spy:
     """A stub policy with the `infer` interface: 25 equal steps that take the hand to a target point (each
-    action moves it by at most 0.05 m). `reads_images`: the target's height follows the mean brightness of the left camera's image. Every
-    request it receives is kept."""
+    action moves it by at most 0.05 m). `reads_images`: the target's height follows the mean brightness of the
+    left camera's image. Every request it receives is kept."""
 
     def __init__(self, reads_images: bool):
         self.reads_images, self.requests = reads_images, []

@@ -69,7 +69,7 @@ def _check_video(episodes):
     # observe (cached per env and shape): a batch of one would compile both again, for longer than the rollout.
     keys = jnp.concatenate([seeds.episode_keys("eval", 0, task, range(2)) for task in tasks])
     task_ids = jnp.asarray([env.tasks.index(task) for task in tasks for _ in range(2)], jnp.int32)
-    obs = rollout._batched_observe(env)(rollout._batched_reset(env, "none")(keys, task_ids))
+    obs = rollout._batched_observe(env)(rollout._batched_reset(env)(keys, task_ids, jnp.zeros(2)))
     for ep in videos:
         reader = imageio_ffmpeg.read_frames(ep["video"])
         meta = next(reader)
