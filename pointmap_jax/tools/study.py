@@ -418,15 +418,16 @@ def write_report(study: Study, out: pathlib.Path, stages: Stages | None = None) 
     if len(sweep) > 1:
         series = {policy: [bars.get((policy, p)) for p in sweep] for policy in policies
                   if any((policy, p) in bars for p in sweep) and policy not in ("zero", "random")}  # fmt: skip
-        for policy in [p for p in series if p.endswith(registry.BLIND_SUFFIX) or p == "expert"]:
-            # the controls read no camera: their one measured protocol stands for every step of the sweep
+        controls = [p for p in series if sum(cell is not None for cell in series[p]) == 1]
+        for policy in controls:
+            # measured under one protocol: the controls that read no camera (the blind arms, the state-only arm,
+            # the expert), whose number stands for every step of the sweep
             measured = next(cell for cell in series[policy] if cell is not None)
             series[policy] = [measured] * len(sweep)
         plots.sweep_chart(out / "results_shift.png", [SHIFT_LABELS[p] for p in sweep], series,
                           title=f"{study.name}: success against the camera shift (95% Wilson intervals)",
                           x_label="third-person camera shift (per-axis std of position / rotation; unseen: one "
-                          "held-out placement)", dashed=[p for p in series if p.endswith(registry.BLIND_SUFFIX)
-                                                        or p == "expert"])  # fmt: skip
+                          "held-out placement)", dashed=controls)  # fmt: skip
     losses = {name: ([r["step"] for r in rows], [r["loss"] for r in rows]) for name, rows in curves.items()}
     plots.line_chart(out / "training.png", losses, title=f"{study.name}: training loss", x_label="step",
                      y_label="flow-matching loss", log_y=True)  # fmt: skip
