@@ -2,7 +2,7 @@
 of its SmolLM2 text model as the prefix stream, and a narrower action expert that alternates joint
 self-attention with cross-attention to the VLM's keys and values. Flow matching as in pi0.
 
-Numerics follow LeRobot 0.6.1 (`specs/smolvla.md`):
+Numerics follow LeRobot 0.6.1 (docs/models.md, "SmolVLA's layout"):
 - prefix = [per camera 64 image tokens, language tokens, one state token], image and language embeddings
   x sqrt(text width); the state token is its own causal block (images and language cannot see it);
 - action tokens are causal among themselves (every suffix "ar" entry is 1);

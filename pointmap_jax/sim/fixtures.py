@@ -1,4 +1,4 @@
-"""Kitchen fixtures as primitive MJCF (RoboCasa's dimensions, ../shared/specs/robocasa.md §2, §8).
+"""Kitchen fixtures as primitive MJCF (RoboCasa's dimensions: docs/simulator.md, "RoboCasa facts").
 
 Frame: the kitchen's world frame, z up, floor at z = 0; a straight counter run along y with its front edge at
 x = 0 and the wall at x = 0.65; the robot stands at x < 0 facing +x, so +y is the robot's left. Every builder

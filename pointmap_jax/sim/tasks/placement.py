@@ -1,4 +1,4 @@
-"""Object placement for task initial states and RoboCasa's object success checks (specs/robocasa.md §1.1).
+"""Object placement for task initial states and RoboCasa's object success checks (docs/simulator.md, "RoboCasa facts").
 
 Placement: `place(qpos, h, body, pos, yaw)` writes a free body's pose; `sample_xy` draws a point in a world
 rectangle. The target object is one of three proxies (box, sphere, capsule) chosen by the episode's category
