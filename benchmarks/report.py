@@ -28,7 +28,8 @@ def _variant(record: dict) -> str:
     name = record["benchmark"]
     if name == "model_bench":
         kinds = "/".join(record["kinds"])
-        return f"{record['config']}, attention {record.get('attention', 'einsum')}, geometry {kinds}"
+        return (f"{record['config']}, attention {record.get('attention', 'einsum')}, geometry {kinds}, latency batch "
+                f"{record.get('latency_batch', 1)}")  # fmt: skip
     if name == "eval_bench":
         run = record["runs"][0]
         spawn = record.get("spawn_deviation_m") or [0.0, 0.0]

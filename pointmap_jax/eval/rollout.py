@@ -37,7 +37,7 @@ from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
-from pointmap_jax.sim.experts import ExpertState, expert_action
+from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
 
 CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "randomized_high": "high", "randomized_extreme": "extreme",
@@ -72,11 +72,6 @@ class EvalConfig:
             raise ValueError("episodes and execute_steps must be >= 1")
 
 
-def _where(mask: jax.Array, new, old):
-    """Per-env select over a batched pytree (mask [B])."""
-    return jax.tree.map(lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), new, old)
-
-
 def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
     """-> (states, horizon [B] int32, per-episode records) for config.episodes episodes of every task."""
     keys, task_ids, meta = [], [], []
@@ -97,45 +92,6 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
     if config.max_steps is not None:
         horizon = jnp.minimum(horizon, config.max_steps)
     return state, horizon, meta
-
-
-_KINDS = ("expert", "random", "zero", "model")
-
-
-@functools.lru_cache(maxsize=8)
-def _stepper(env: KitchenEnv, execute_steps: int):
-    """jit(state, expert, succeeded, steps, horizon, chunk [B, E, 7], key, kind) -> (advanced batch, qpos after
-    each step [E, B, nq], the least contact headroom of each env's stepped states [B], see
-    `KitchenEnv.contact_headroom`). The policy kind is traced (an index into _KINDS), so one compiled program
-    serves every policy."""
-
-    def one(carry, xs, kind):
-        state, ex, succeeded, steps, horizon = carry
-        chunk_action, key = xs
-        n = state.task.shape[0]
-        expert, ex_next = jax.vmap(lambda s, e: expert_action(env, s, e))(state, ex)
-        action = jax.lax.switch(kind, [
-            lambda: expert,
-            lambda: jax.random.uniform(key, (n, 7), minval=-1.0, maxval=1.0),
-            lambda: jnp.zeros((n, 7)).at[:, 6].set(-1.0),
-            lambda: chunk_action,
-        ])  # fmt: skip
-        live = ~succeeded & (steps < horizon)
-        state = _where(live, jax.vmap(env.step)(state, action), state)
-        ex = _where(live, ex_next, ex)
-        now = jax.vmap(env.success)(state)
-        steps = steps + live.astype(jnp.int32)
-        room = jnp.where(live, jax.vmap(env.contact_headroom)(state), jnp.iinfo(jnp.int32).max)
-        return (state, ex, succeeded | (live & now), steps, horizon), (state.data.qpos, room)
-
-    @jax.jit
-    def advance(state, ex, succeeded, steps, horizon, chunk, key, kind):
-        xs = (jnp.swapaxes(chunk, 0, 1), jax.random.split(key, execute_steps))  # chunk as [E, B, 7]
-        carry = (state, ex, succeeded, steps, horizon)
-        (state, ex, succeeded, steps, _), (qpos, room) = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
-        return state, ex, succeeded, steps, qpos, jnp.min(room, 0)
-
-    return advance
 
 
 @functools.lru_cache(maxsize=8)
@@ -214,11 +170,11 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     trajectories = [np.asarray(state.data.qpos)[recorded]]  # [chunk steps, recorded envs, nq] blocks
     kind = policy if isinstance(policy, str) else "model"
     batched = kind == "model" and hasattr(policy, "infer_batch")
-    advance = _stepper(env, config.execute_steps)
-    kind_index = jnp.int32(_KINDS.index(kind))
+    advance = chunk_program(env, config.execute_steps)
+    kind_index = jnp.int32(POLICY_KINDS.index(kind))
     observe = _batched_observe(env)
     n = state.task.shape[0]
-    ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(n))
+    ex = initial_experts(n)
     succeeded, steps = jnp.zeros(n, bool), jnp.zeros(n, jnp.int32)
     headroom = np.full(n, np.iinfo(np.int32).max)  # least contact headroom over each episode's states
     chunks = math.ceil(int(jnp.max(horizon)) / config.execute_steps)
@@ -253,10 +209,11 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         # the later chunks' (advance's outputs) committed, and jit compiles the whole rollout program twice.
         args = jax.device_put((state, ex, succeeded, steps, horizon, chunk, jax.random.fold_in(key, c), kind_index),
                               device)  # fmt: skip
-        state, ex, succeeded, steps, qpos, room = advance(*args)
+        state, ex, succeeded, steps, trace, room = advance(*args)
         headroom = np.minimum(headroom, np.asarray(room))
-        if recorded:
-            trajectories.append(np.asarray(qpos[:, np.asarray(recorded)]))
+        if recorded:  # the qpos after each step: the next step's starting qpos, and the chunk's last state
+            after = jnp.concatenate([trace["qpos"][1:], state.data.qpos[None]])
+            trajectories.append(np.asarray(after[:, np.asarray(recorded)]))
         bar.set_postfix(success=f"{float(jnp.mean(succeeded)):.2f}", live=int(live.sum()))
         if progress and not bar.interactive:  # a log file: one plain line per chunk
             log.info("eval %s %s: chunk %d/%d, %d envs live, success %.2f", config.cameras, "/".join(family_tasks),

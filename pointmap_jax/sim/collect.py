@@ -35,8 +35,9 @@ from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
-from pointmap_jax.sim.experts import ExpertState, expert_action, missing_experts
+from pointmap_jax.sim.experts import missing_experts
 from pointmap_jax.sim.rerender import jittered_poses, render_episode, scene_env
+from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
@@ -54,22 +55,8 @@ def _env(
 
 
 @functools.lru_cache(maxsize=4)
-def _programs(env: KitchenEnv):
-    """(reset, run_chunk) jitted once per env."""
-
-    def one(carry, _):
-        state, ex, succeeded = carry
-        action, ex = jax.vmap(lambda s, e: expert_action(env, s, e))(state, ex)
-        record = (state.data.qpos, state.data.qvel, action)
-        state = jax.vmap(env.step)(state, action)
-        succeeded = succeeded | jax.vmap(env.success)(state)
-        return (state, ex, succeeded), (*record, succeeded)
-
-    @jax.jit
-    def run_chunk(state, ex, succeeded):
-        return jax.lax.scan(one, (state, ex, succeeded), None, length=CHUNK_STEPS)
-
-    return jax.jit(jax.vmap(env.reset)), run_chunk
+def _reset(env: KitchenEnv):
+    return jax.jit(jax.vmap(env.reset))
 
 
 def _scene(env: KitchenEnv, state, i: int) -> dict:
@@ -153,7 +140,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     bar.update(sum(min(n, episodes_per_task) for n in successes.values()))
     for family_tasks in families.values():
         env = _env(tuple(family_tasks), camera_jitter, image_size, layouts, spawn_deviation_m)
-        reset, run_chunk = _programs(env)
+        reset, advance = _reset(env), chunk_program(env, CHUNK_STEPS)
         family_batch = min(batch, sum(episodes_per_task - successes[t] for t in family_tasks))  # one compiled shape
         while True:
             queue = []
@@ -178,17 +165,22 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 episode_seeds.append((t, k))
             keys = jnp.stack([seeds.episode_key("collect", seed, t, k) for t, k in episode_seeds])
             state = reset(keys, jnp.asarray([env.tasks.index(t) for t in queue], jnp.int32))
-            ex = jax.vmap(lambda _: ExpertState.init())(jnp.arange(family_batch))
-            succeeded = jnp.zeros(family_batch, bool)
-            horizon = max(TASKS[t].horizon for t in queue)
+            # the evaluator's rollout program with the experts acting: each env stops at its first success or
+            # its task's horizon, and every step's starting state and action are recorded
+            ex, succeeded = initial_experts(family_batch), jnp.zeros(family_batch, bool)
+            taken = jnp.zeros(family_batch, jnp.int32)
+            horizons = jnp.asarray([TASKS[t].horizon for t in queue], jnp.int32)
+            no_chunk, expert = jnp.zeros((family_batch, CHUNK_STEPS, 7)), jnp.int32(POLICY_KINDS.index("expert"))
             records, initial = [], state
-            for _ in range(-(-horizon // CHUNK_STEPS)):
+            for c in range(-(-max(TASKS[t].horizon for t in queue) // CHUNK_STEPS)):
                 # committed inputs on every call: fresh (uncommitted) ones on the first would compile it twice
-                (state, ex, succeeded), rec = run_chunk(*jax.device_put((state, ex, succeeded), jax.devices()[0]))
-                records.append(jax.device_get(rec))
-                if bool(jnp.all(succeeded)):
+                args = (state, ex, succeeded, taken, horizons, no_chunk, jax.random.key(c), expert)
+                state, ex, succeeded, taken, trace, _ = advance(*jax.device_put(args, jax.devices()[0]))
+                records.append(jax.device_get(trace))
+                if bool(jnp.all(succeeded | (taken >= horizons))):
                     break
-            qpos, qvel, actions, success = (np.concatenate(x) for x in zip(*records, strict=True))
+            qpos, qvel, actions, success = (np.concatenate([r[k] for r in records])
+                                            for k in ("qpos", "qvel", "action", "succeeded"))  # fmt: skip
             counted: dict[str, int] = {}
             for i, t in enumerate(queue):
                 counted[t] = counted.get(t, 0) + 1
