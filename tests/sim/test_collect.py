@@ -58,6 +58,14 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
     assert json.loads((out / "collection.json").read_text())["short"] == {}
     ds = DemoDataset(out, horizon=4)
     assert [e["seed"] for e in ds.episodes] == [m["seed"] for m in staged]
+    # The demos' states and actions are those the collector recorded before it shared the evaluator's rollout
+    # program (golden: the same command at ca0dc9d, which scanned its own expert loop; equal bit for bit then)
+    golden = np.load(pathlib.Path(__file__).parent / "golden" / "collector_trajectories.npz")
+    for e in ds.episodes:
+        records = [ds.record(i) for i in range(e["first_record"], e["first_record"] + e["num_steps"])]
+        task = e["scene"]["task"]
+        np.testing.assert_allclose(np.stack([r["sim"]["qpos"] for r in records]), golden[f"{task}_qpos"], atol=1e-5)
+        np.testing.assert_allclose(np.stack([r["action"] for r in records]), golden[f"{task}_action"], atol=1e-5)
     last = ds.record(len(ds) - 1)
     assert last["is_last"] and last["is_terminal"] and not ds.record(0)["is_terminal"]
     assert ds[0]["prompt"].startswith("close")
