@@ -31,8 +31,9 @@ FIXTURE_TASKS = sorted(t for t in TASKS if TASKS[t].family == "kitchen")
 
 def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str):
     """A configuration each task counts as solved, written from RoboCasa's thresholds (docs/simulator.md,
-    "RoboCasa facts"): doors at 0.95 / 0.02 of pi/2 (sign per hinge side), the drawer at 0.97 / 0.02 of 0.55 x depth, the lever
-    at 0.45 / 0 rad, the spout 40 degrees to the requested side, a knob at 1.0 / 0 rad, latched flags set."""
+    "RoboCasa facts"): doors at 0.95 / 0.02 of pi/2 (sign per hinge side), the drawer at 0.97 / 0.02 of 0.55 x
+    depth, the lever at 0.45 / 0 rad, the spout 40 degrees to the requested side, a knob at 1.0 / 0 rad, latched
+    flags set."""
     q, f = qpos, flags
     drawer = fx.DRAWER_OPEN_STROKE_M
     doors_single = (("single_door", 1.0), ("microwave_door", -1.0))
