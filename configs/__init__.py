@@ -5,10 +5,8 @@ time and the expected result (where known). Edit a copy of one of these to start
 """
 
 import dataclasses
-import difflib
-import pathlib
-from collections.abc import Callable
 
+from configs.registry import Registry
 from pointmap_jax.models.gemma import GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.pi0 import Pi0Config
@@ -25,33 +23,8 @@ from pointmap_jax.training.config import (
 )
 from pointmap_jax.training.optimizer import ScheduleConfig
 
-_REGISTRY: dict[str, Callable[[], TrainConfig]] = {}
-
-
-def register(fn: Callable[[], TrainConfig]) -> Callable[[], TrainConfig]:
-    if fn.__name__ in _REGISTRY:
-        raise ValueError(f"config {fn.__name__!r} registered twice")
-    _REGISTRY[fn.__name__] = fn
-    return fn
-
-
-def names() -> list[str]:
-    return sorted(_REGISTRY)
-
-
-def describe(name: str) -> str:
-    return (_REGISTRY[name].__doc__ or "").strip()
-
-
-def get_config(name: str) -> TrainConfig:
-    if name not in _REGISTRY:
-        close = difflib.get_close_matches(name, _REGISTRY, n=3, cutoff=0.5)
-        hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-        raise ValueError(f"Unknown config {name!r}.{hint} Known configs: {', '.join(names())}.")
-    config = _REGISTRY[name]()
-    if config.name != name:
-        raise ValueError(f"config function {name!r} returned a TrainConfig named {config.name!r}")
-    return config
+_REGISTRY: Registry[TrainConfig] = Registry("config")
+register, names, describe, get_config = _REGISTRY.register, _REGISTRY.names, _REGISTRY.describe, _REGISTRY.get
 
 
 # -- model building blocks ----------------------------------------------------------------------------------
@@ -135,15 +108,15 @@ def _controlled(name: str, geometry: GeometryConfig) -> TrainConfig:
 
 def _smolvla(name: str, geometry: GeometryConfig) -> TrainConfig:
     """The paper's SmolVLA recipe: AdamW 1e-4, cosine with 5% warmup, bf16, batch 64, 60k steps, chunk 50
-    (evaluated executing 25: `eval.py --execute-steps 25`); from LeRobot's smolvla_base when
-    data/lerobot/smolvla_base/pretrained_model exists, fine-tuned as LeRobot does (vision tower and VLM frozen),
-    from scratch and fully trained otherwise."""
-    base = pathlib.Path("data/lerobot/smolvla_base/pretrained_model")
-    weights = WeightsConfig("lerobot", str(base)) if base.is_dir() else WeightsConfig()
+    (evaluated executing 25: `eval.py --execute-steps 25`), from LeRobot's smolvla_base at
+    data/lerobot/smolvla_base/pretrained_model, fine-tuned as LeRobot does (vision tower and VLM frozen). The
+    checkpoint is declared: training stops naming the path when it is missing (`--weights.kind none --freeze
+    none` trains from scratch instead)."""
     return TrainConfig(
-        name=name, model=dataclasses.replace(KITCHEN_SMOLVLA, geometry=geometry), data=KITCHEN_H50, weights=weights,
+        name=name, model=dataclasses.replace(KITCHEN_SMOLVLA, geometry=geometry), data=KITCHEN_H50,
+        weights=WeightsConfig("lerobot", "data/lerobot/smolvla_base/pretrained_model"),
         schedule=ScheduleConfig(peak_lr=1e-4, warmup_fraction=0.05, decay_steps=60_000, decay_lr=2.5e-6),
-        batch_size=64, num_train_steps=60_000, freeze="vlm" if base.is_dir() else "none",
+        batch_size=64, num_train_steps=60_000, freeze="vlm",
     )  # fmt: skip
 
 
@@ -269,83 +242,148 @@ def pi05_kitchen_ocvla() -> TrainConfig:
     return dataclasses.replace(config, data=dataclasses.replace(config.data, action_frame="camera"))
 
 
-def _register_controlled(name: str, geometry: GeometryConfig, doc: str) -> None:
-    def make() -> TrainConfig:
-        return _controlled(name, geometry)
+@register
+def paligemma_kitchen_rgb() -> TrainConfig:
+    """RGB only. Paper: 27.9%.
 
-    make.__name__ = name
-    make.__doc__ = (
-        f"{doc}\n\nControlled study (base PaliGemma init, expert from scratch, 30k steps, batch 64). Command: "
-        f"`python train.py {name} --exp-name run1` (needs data/paligemma/pt_224.npz and kitchen_h50). "
-        "Hardware: 1 H100 80 GB."
-    )
-    register(make)
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_rgb --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_rgb", GeometryConfig())
 
 
-for _name, _geometry, _doc in [
-    ("paligemma_kitchen_rgb", GeometryConfig(), "RGB only. Paper: 27.9%."),
-    ("paligemma_kitchen_plucker", GeometryConfig("plucker"), "RGB + Plücker rays (KYC). Paper: 28.7%."),
-    ("paligemma_kitchen_plucker_depth", GeometryConfig("plucker_depth"), "RGB + Plücker + depth. Paper: 31.6%."),
-    ("paligemma_kitchen_pointmap_base", GeometryConfig("pointmap", frame="base"), "Base-frame pointmap. Paper: 34.7%."),
-    ("paligemma_kitchen_pointmap_ee", POINTMAP_EE, "EE-frame pointmap. Paper: 36.9% fixed, 36.6% randomised."),
-    ("paligemma_kitchen_pointmap_concat", GeometryConfig("pointmap", fusion="concat"), "Pointmap, concat. 30.7%."),
-    ("paligemma_kitchen_pointcloud_mlp", GeometryConfig("pointcloud", fusion="concat"), "Point cloud MLP. 24.2%."),
-]:
-    _register_controlled(_name, _geometry, _doc)
+@register
+def paligemma_kitchen_plucker() -> TrainConfig:
+    """RGB + Plücker rays (KYC). Paper: 28.7%.
+
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_plucker --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_plucker", GeometryConfig("plucker"))
 
 
-def _register_small(name: str, geometry: GeometryConfig) -> None:
-    def make() -> TrainConfig:
-        return TrainConfig(
-            name=name,
-            model=dataclasses.replace(SMALL_MODEL, geometry=geometry),
-            data=KITCHEN_H50,
-            schedule=ScheduleConfig(peak_lr=3e-4, warmup_fraction=0.05, decay_steps=5_000, decay_lr=3e-5),
-            sharding=ShardingConfig(),
-            batch_size=64,
-            num_train_steps=5_000,
-        )
+@register
+def paligemma_kitchen_plucker_depth() -> TrainConfig:
+    """RGB + Plücker rays + depth. Paper: 31.6%.
 
-    make.__name__ = name
-    make.__doc__ = (
-        f"Small pi0-style model from scratch (61M parameters, +22M for a geometry tower; 128 px, SigLIP S/16, "
-        f"continuous state token), {geometry.kind} input, for fast research-fidelity studies (the GPU study "
-        f"`python -m pointmap_jax.tools.study gpu_doors_drawers`). Command: `python train.py {name} --exp-name "
-        "run1` (needs kitchen_h50). Hardware: 1 H100."
-    )
-    register(make)
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_plucker_depth --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_plucker_depth", GeometryConfig("plucker_depth"))
 
 
-for _name, _geometry in [("small_kitchen_rgb", GeometryConfig()), ("small_kitchen_pointmap", POINTMAP_EE)]:
-    _register_small(_name, _geometry)
+@register
+def paligemma_kitchen_pointmap_base() -> TrainConfig:
+    """Base-frame pointmap. Paper: 34.7%.
+
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_pointmap_base --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_pointmap_base", GeometryConfig("pointmap", frame="base"))
 
 
-def _register_micro(name: str, geometry: GeometryConfig) -> None:
-    def make() -> TrainConfig:
-        return TrainConfig(
-            name=name,
-            model=dataclasses.replace(MICRO_MODEL, geometry=geometry),
-            data=KITCHEN_DRAWERS_MICRO,
-            schedule=ScheduleConfig(peak_lr=1e-3, warmup_fraction=0.05, decay_steps=1_500, decay_lr=1e-4),
-            checkpoint=CheckpointConfig(save_interval=500, keep_period=None, max_to_keep=1),
-            logging=LoggingConfig(log_interval=50),
-            batch_size=32,
-            num_train_steps=1_500,
-        )
+@register
+def paligemma_kitchen_pointmap_ee() -> TrainConfig:
+    """EE-frame pointmap (the paper's method). Paper: 36.9% fixed, 36.6% randomised cameras.
 
-    make.__name__ = name
-    make.__doc__ = (
-        f"Micro pi0-style model (~1M parameters, 64 px, SigLIP 8 x 8 patches, continuous state token) from "
-        f"scratch, {geometry.kind} input, on the two drawer tasks: the CPU micro-study's arm (`python -m "
-        "pointmap_jax.tools.study cpu_drawers`). Command: "
-        f"`python train.py {name} --exp-name run1` (collects data/kitchen_drawers_micro first when missing). "
-        "Hardware: 2-core CPU, about 0.9 s per step at batch 32."
-    )
-    register(make)
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_pointmap_ee --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_pointmap_ee", POINTMAP_EE)
 
 
-for _name, _geometry in [("micro_kitchen_rgb", GeometryConfig()), ("micro_kitchen_pointmap", POINTMAP_EE)]:
-    _register_micro(_name, _geometry)
+@register
+def paligemma_kitchen_pointmap_concat() -> TrainConfig:
+    """EE-frame pointmap tokens concatenated instead of added. Paper: 30.7%.
+
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_pointmap_concat --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_pointmap_concat", GeometryConfig("pointmap", fusion="concat"))
+
+
+@register
+def paligemma_kitchen_pointcloud_mlp() -> TrainConfig:
+    """Point cloud through an MLP encoder, concatenated. Paper: 24.2%.
+
+    Controlled study (base PaliGemma init, action expert from scratch, 30k steps, batch 64).
+    Command: `python train.py paligemma_kitchen_pointcloud_mlp --exp-name run1`
+    (needs data/paligemma/pt_224.npz and kitchen_h50). Hardware: 1 H100 80 GB.
+    """
+    return _controlled("paligemma_kitchen_pointcloud_mlp", GeometryConfig("pointcloud", fusion="concat"))
+
+
+def _small(name: str, geometry: GeometryConfig) -> TrainConfig:
+    return TrainConfig(
+        name=name, model=dataclasses.replace(SMALL_MODEL, geometry=geometry), data=KITCHEN_H50,
+        schedule=ScheduleConfig(peak_lr=3e-4, warmup_fraction=0.05, decay_steps=5_000, decay_lr=3e-5),
+        sharding=ShardingConfig(), batch_size=64, num_train_steps=5_000,
+    )  # fmt: skip
+
+
+@register
+def small_kitchen_rgb() -> TrainConfig:
+    """RGB input.
+
+    Small pi0-style model from scratch (61M parameters, +22M for a geometry tower; 128 px, SigLIP S/16, continuous
+    state token) for fast research-fidelity studies (the GPU study `python -m pointmap_jax.tools.study
+    gpu_doors_drawers`).
+    Command: `python train.py small_kitchen_rgb --exp-name run1` (needs kitchen_h50). Hardware: 1 H100.
+    """
+    return _small("small_kitchen_rgb", GeometryConfig())
+
+
+@register
+def small_kitchen_pointmap() -> TrainConfig:
+    """EE-frame pointmap tower (initialised from the RGB tower, tokens added).
+
+    Small pi0-style model from scratch (61M parameters, +22M for a geometry tower; 128 px, SigLIP S/16, continuous
+    state token) for fast research-fidelity studies (the GPU study `python -m pointmap_jax.tools.study
+    gpu_doors_drawers`).
+    Command: `python train.py small_kitchen_pointmap --exp-name run1` (needs kitchen_h50). Hardware: 1 H100.
+    """
+    return _small("small_kitchen_pointmap", POINTMAP_EE)
+
+
+def _micro(name: str, geometry: GeometryConfig) -> TrainConfig:
+    return TrainConfig(
+        name=name, model=dataclasses.replace(MICRO_MODEL, geometry=geometry), data=KITCHEN_DRAWERS_MICRO,
+        schedule=ScheduleConfig(peak_lr=1e-3, warmup_fraction=0.05, decay_steps=1_500, decay_lr=1e-4),
+        checkpoint=CheckpointConfig(save_interval=500, keep_period=None, max_to_keep=1),
+        logging=LoggingConfig(log_interval=50), batch_size=32, num_train_steps=1_500,
+    )  # fmt: skip
+
+
+@register
+def micro_kitchen_rgb() -> TrainConfig:
+    """RGB input.
+
+    Micro pi0-style model (~1M parameters, 64 px, SigLIP 8 x 8 patches, continuous state token) from scratch on
+    the two drawer tasks: the CPU studies' arm (`python -m pointmap_jax.tools.study cpu_drawers_varied`).
+    Command: `python train.py micro_kitchen_rgb --exp-name run1`
+    (collects data/kitchen_drawers_micro first when missing).
+    Hardware: 2-core CPU, about 1.2 s per step at batch 32.
+    """
+    return _micro("micro_kitchen_rgb", GeometryConfig())
+
+
+@register
+def micro_kitchen_pointmap() -> TrainConfig:
+    """EE-frame pointmap tower (initialised from the RGB tower, tokens added).
+
+    Micro pi0-style model (~1M parameters, 64 px, SigLIP 8 x 8 patches, continuous state token) from scratch on
+    the two drawer tasks: the CPU studies' arm (`python -m pointmap_jax.tools.study cpu_drawers_varied`).
+    Command: `python train.py micro_kitchen_pointmap --exp-name run1`
+    (collects data/kitchen_drawers_micro first when missing).
+    Hardware: 2-core CPU, about 1.2 s per step at batch 32.
+    """
+    return _micro("micro_kitchen_pointmap", POINTMAP_EE)
 
 
 @register

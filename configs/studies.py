@@ -7,10 +7,9 @@ hardware it was sized for, the expected wall time and, once measured, its result
 """
 
 import dataclasses
-import difflib
-from collections.abc import Callable
 from typing import Any
 
+from configs.registry import Registry
 from pointmap_jax.training.config import CollectRecipe
 
 BASELINES = ("expert", "zero", "random")
@@ -65,33 +64,8 @@ class Study:
         return self.demos.tasks
 
 
-_REGISTRY: dict[str, Callable[[], Study]] = {}
-
-
-def register(fn: Callable[[], Study]) -> Callable[[], Study]:
-    if fn.__name__ in _REGISTRY:
-        raise ValueError(f"study {fn.__name__!r} registered twice")
-    _REGISTRY[fn.__name__] = fn
-    return fn
-
-
-def names() -> list[str]:
-    return sorted(_REGISTRY)
-
-
-def describe(name: str) -> str:
-    return (_REGISTRY[name].__doc__ or "").strip()
-
-
-def get_study(name: str) -> Study:
-    if name not in _REGISTRY:
-        close = difflib.get_close_matches(name, _REGISTRY, n=3, cutoff=0.5)
-        hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-        raise ValueError(f"Unknown study {name!r}.{hint} Known studies: {', '.join(names())}.")
-    study = _REGISTRY[name]()
-    if study.name != name:
-        raise ValueError(f"study function {name!r} returned a Study named {study.name!r}")
-    return study
+_REGISTRY: Registry[Study] = Registry("study")
+register, names, describe, get_study = _REGISTRY.register, _REGISTRY.names, _REGISTRY.describe, _REGISTRY.get
 
 
 def _steps(steps: int, batch: int) -> tuple[tuple[str, Any], ...]:

@@ -76,8 +76,10 @@ def validate(config: TrainConfig) -> None:
     if config.weights.kind != "none" and (not config.weights.path or not pathlib.Path(config.weights.path).exists()):
         raise FileNotFoundError(
             f"Initial weights {config.weights.path!r} ({config.weights.kind}) not found; download or copy them "
-            "there, or pass --weights.kind none."
-        )
+            "there, or pass --weights.kind none"
+            + (f" --freeze none (this config freezes {config.freeze!r}, which from random weights would stay random)."
+               if config.freeze != "none" else ".")
+        )  # fmt: skip
 
 
 def make_dataset(config: TrainConfig):
