@@ -107,6 +107,10 @@ HEADLINES: dict[str, Callable[[dict], list[str]]] = {
         f"{x['fraction_of_copy_bandwidth']:.2f} of copy bandwidth"
         for x in r["rows"]
     ],
+    "train_loop_bench": lambda r: [
+        f"{r['config']}: {r['speedup']:.3f}x the steps/s of {r['baseline_commit']} (median of {len(r['rounds'])} "
+        "alternating rounds)"
+    ],
     "sim_profile": lambda r: [f"{x['stage']}: {x['us_per_env_step']:.0f} us/env-step" for x in r["rows"][:4]],
 }
 GOALS = {
