@@ -143,21 +143,21 @@ def cpu_drawers_varied() -> Study:
     counter and +-0.05 m towards it), so the drawer's place relative to the robot changes from episode to
     episode and proprioception alone does not find it. Evaluated in the 2 held-out layouts and palettes along the
     camera-shift sweep (fixed, the paper's `low` randomization of 5 cm / 3 deg, twice and three times that, the
-    held-out `unseen` placement), each arm against its blind self (constant zero images and depth) and a
-    state-only arm trained on the same demos, with the expert, zero and random policies as ceiling and floor.
+    held-out `unseen` placement), each arm against its blind self (constant zero images and depth), with the
+    expert, zero and random policies as ceiling and floor. (A state-only arm, `micro_kitchen_state_only`, is
+    the other control; it is left out here to keep the study within its hour on the CPU.)
 
     Command: `python -m pointmap_jax.tools.study cpu_drawers_varied --out runs/cpu_drawers_varied`. Hardware:
     2-core CPU, under 60 minutes for all stages. Sizing: 50 demos per task at 64 px with `low` camera jitter,
-    800 steps at batch 32 per vision arm (as `cpu_drawers`, which learns the drawers in that many), 400 for the
-    state-only arm (no image to learn from), 16 held-out scenes per task and protocol, each 16-action chunk
-    executed whole, horizons capped at 120 steps (twice the longest demo).
+    800 steps at batch 32 per arm (as `cpu_drawers`, which learns the drawers in that many), 16 held-out scenes
+    per task and protocol, each 16-action chunk executed whole, horizons capped at 120 steps (twice the longest
+    demo).
     """
     demos = CollectRecipe(("CloseDrawer", "OpenDrawer"), episodes_per_task=50, camera_jitter="low", image_size=64,
                           layouts="seen", spawn_deviation_m=(0.15, 0.05))  # fmt: skip
     arms = (
         Arm("rgb", "micro_kitchen_rgb", _steps(800, 32)),
         Arm("pointmap", "micro_kitchen_pointmap", _steps(800, 32)),
-        Arm("state_only", "micro_kitchen_state_only", _steps(400, 32), protocols=("fixed",), blind=False),
     )
     return Study(
         name="cpu_drawers_varied", demos=demos, arms=arms,
