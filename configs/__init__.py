@@ -23,7 +23,7 @@ from pointmap_jax.training.config import (
 )
 from pointmap_jax.training.optimizer import ScheduleConfig
 
-_REGISTRY: Registry[TrainConfig] = Registry("config")
+_REGISTRY: Registry[TrainConfig] = Registry("config", "configs")
 register, names, describe, get_config = _REGISTRY.register, _REGISTRY.names, _REGISTRY.describe, _REGISTRY.get
 
 

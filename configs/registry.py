@@ -7,8 +7,8 @@ from collections.abc import Callable
 
 
 class Registry[T]:
-    def __init__(self, kind: str) -> None:
-        self.kind, self._makers = kind, {}
+    def __init__(self, kind: str, plural: str) -> None:
+        self.kind, self.plural, self._makers = kind, plural, {}
 
     def register(self, fn: Callable[[], T]) -> Callable[[], T]:
         if fn.__name__ in self._makers:
@@ -26,7 +26,7 @@ class Registry[T]:
         if name not in self._makers:
             close = difflib.get_close_matches(name, self._makers, n=3, cutoff=0.5)
             hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-            raise ValueError(f"Unknown {self.kind} {name!r}.{hint} Known {self.kind}s: {', '.join(self.names())}.")
+            raise ValueError(f"Unknown {self.kind} {name!r}.{hint} Known {self.plural}: {', '.join(self.names())}.")
         built = self._makers[name]()
         if built.name != name:
             raise ValueError(f"{self.kind} function {name!r} returned one named {built.name!r}")

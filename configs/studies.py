@@ -64,7 +64,7 @@ class Study:
         return self.demos.tasks
 
 
-_REGISTRY: Registry[Study] = Registry("study")
+_REGISTRY: Registry[Study] = Registry("study", "studies")
 register, names, describe, get_study = _REGISTRY.register, _REGISTRY.names, _REGISTRY.describe, _REGISTRY.get
 
 

@@ -38,11 +38,25 @@ def uninterrupted(tmp_path_factory):
 def test_study_runs_end_to_end_and_reports(uninterrupted):
     out = uninterrupted
     results = json.loads((out / "results.json").read_text())
-    assert results["policies"] == ["rgb", "zero", "expert"] and results["tasks"] == ["CloseDrawer", "TurnOnMicrowave"]
-    # every (policy, protocol) unit: 2 episodes per task; the baselines only where the study runs them
+    assert results["policies"] == ["rgb", "rgb_blind", "zero", "expert"]
+    assert results["tasks"] == ["CloseDrawer", "TurnOnMicrowave"]
+    # every (policy, protocol) unit: 2 episodes per task; the baselines and the blind control only where the study
+    # runs them
     units = {(e["policy"], e["protocol"]) for e in results["episodes"]}
-    assert units == {("rgb", "fixed"), ("rgb", "unseen"), ("zero", "fixed"), ("expert", "fixed")}
-    assert len(results["episodes"]) == 16 and all(0 < e["steps"] <= 10 for e in results["episodes"])
+    assert units == {
+        ("rgb", "fixed"),
+        ("rgb", "unseen"),
+        ("rgb_blind", "fixed"),
+        ("zero", "fixed"),
+        ("expert", "fixed"),
+    }
+    assert len(results["episodes"]) == 20 and all(0 < e["steps"] <= 10 for e in results["episodes"])
+    assert {e["ablate"] for e in results["episodes"] if e["policy"] == "rgb_blind"} == {"images"}
+    assert {e["ablate"] for e in results["episodes"] if e["policy"] == "rgb"} == {"none"}
+    # the vision check compares the arm with its blind self, in words
+    vision = results["vision"]["rgb"]["fixed"]
+    rgb, blind = (results["summary"][p]["fixed"]["average"]["success_rate"] for p in ("rgb", "rgb_blind"))
+    assert (vision["success_rate"], vision["blind"]) == (rgb, blind) and vision["verdict"]
     zero, expert = results["summary"]["zero"]["fixed"]["average"], results["summary"]["expert"]["fixed"]["average"]
     assert zero["success_rate"] == 0.0 and zero["ci95"] == pytest.approx(list(tables.wilson_interval(0, 4)))
     assert expert["episodes"] == 4 and set(results["summary"]["expert"]["fixed"]["tasks"]) == set(TINY.tasks)
@@ -54,7 +68,8 @@ def test_study_runs_end_to_end_and_reports(uninterrupted):
     assert results["training"]["rgb"]["steps"] == 4
     table = (out / "results.md").read_text()
     assert "| zero | 0.0 [0, 49] | - |" in table and "| train/rgb |" in table and "| **total** |" in table
-    for name in ("results.png", "training.png"):
+    assert "Vision check" in table and "`rgb`, fixed cameras" in table
+    for name in ("results.png", "training.png", "results_shift.png"):
         image = np.asarray(Image.open(out / name).convert("L"))
         assert image.shape[0] > 300 and image.min() < 50  # drawn, not blank
     kept = sum(p.stat().st_size for p in out.rglob("*") if p.is_file() and not {"data", "checkpoints"} & set(p.parts))
