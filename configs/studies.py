@@ -148,10 +148,14 @@ def cpu_drawers_varied() -> Study:
     the other control; it is left out here to keep the study within its hour on the CPU.)
 
     Command: `python -m pointmap_jax.tools.study cpu_drawers_varied --out runs/cpu_drawers_varied`. Hardware:
-    2-core CPU, under 60 minutes for all stages. Sizing: 50 demos per task at 64 px with `low` camera jitter,
+    2-core CPU, 99 minutes measured with other jobs sharing the cores (about an hour estimated alone). Sizing: 50 demos per task at 64 px with `low` camera jitter,
     800 steps at batch 32 per arm (as `cpu_drawers`, which learns the drawers in that many), 16 held-out scenes
     per task and protocol, each 16-action chunk executed whole, horizons capped at 120 steps (twice the longest
     demo).
+
+    Result (2026-12-21, results/studies/cpu_drawers_varied): average success at fixed / low / high / extreme /
+    unseen cameras, 32 episodes each: RGB 53.1 / 56.2 / 56.2 / 59.4 / 53.1%, EE pointmap 71.9 / 71.9 / 65.6 /
+    53.1 / 68.8%; blind (fixed): RGB 50.0%, EE pointmap 0.0%; expert 100%, zero 0%, random 3.1%.
     """
     demos = CollectRecipe(("CloseDrawer", "OpenDrawer"), episodes_per_task=50, camera_jitter="low", image_size=64,
                           layouts="seen", spawn_deviation_m=(0.15, 0.05))  # fmt: skip
