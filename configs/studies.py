@@ -148,7 +148,8 @@ def cpu_drawers_varied() -> Study:
     the other control; it is left out here to keep the study within its hour on the CPU.)
 
     Command: `python -m pointmap_jax.tools.study cpu_drawers_varied --out runs/cpu_drawers_varied`. Hardware:
-    2-core CPU, 99 minutes measured with other jobs sharing the cores (about an hour estimated alone). Sizing: 50 demos per task at 64 px with `low` camera jitter,
+    2-core CPU, 99 minutes measured with other jobs sharing the cores (about an hour estimated alone).
+    Sizing: 50 demos per task at 64 px with `low` camera jitter,
     800 steps at batch 32 per arm (as `cpu_drawers`, which learns the drawers in that many), 16 held-out scenes
     per task and protocol, each 16-action chunk executed whole, horizons capped at 120 steps (twice the longest
     demo).
