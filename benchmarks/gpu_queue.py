@@ -14,8 +14,9 @@ At the end, and after every stage, `OUT/gpu_records.tar.gz` packs the records, t
 the study's report (everything small; no data or checkpoints) and `OUT/queue.json` says what ran.
 
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
-two issues' goals), then the expert tables (about 5-7 minutes per camera protocol), then the GPU study (about
-25 minutes in resumable calls), then the rest (collection, loader, closed-loop model evaluation times).
+two issues' goals), then the expert tables under fixed and randomized cameras (about 5-7 minutes each), then the
+GPU study (about 25 minutes in resumable calls), then the unseen-camera expert table and the rest (the H50
+collection, the full-size closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
 in it still parses and runs.
 """
