@@ -14,9 +14,9 @@ At the end, and after every stage, `OUT/gpu_records.tar.gz` packs the records, t
 the study's report (everything small; no data or checkpoints) and `OUT/queue.json` says what ran.
 
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
-two issues' goals), then the expert tables under fixed and randomized cameras (about 5-7 minutes each), then the
-GPU study (about 25 minutes in resumable calls), then the unseen-camera expert table and the rest (the H50
-collection, the full-size closed-loop evaluation, plucker_depth's training step).
+two issues' goals), then the expert tables under fixed cameras, in varied kitchens and under randomized cameras
+(about 5-7 minutes each; the objects family is too slow for the CPU), then the GPU study (about 25 minutes in
+resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
 in it still parses and runs.
 """
@@ -67,6 +67,10 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         Stage(f"experts_{cameras}", ("benchmarks.eval_bench", "--episodes", "50", "--cameras", cameras), 300)
         for cameras in ("fixed", "randomized", "unseen")
     ]
+    # The same table in kitchens that vary (issue R): the 10 training layouts and RoboCasa365's spawn deviation;
+    # against experts_fixed it says whether the experts keep their success when the kitchen moves.
+    experts_varied = Stage("experts_varied", ("benchmarks.eval_bench", "--episodes", "50", "--cameras", "fixed",
+                                              "--layouts", "seen", "--spawn-deviation", "0.15", "0.05"), 300)
     return [
         Stage("sim", ("benchmarks.sim_bench", "--batch", "256", "2048", "--steps", "5", "--repeats", "3", "--cull"),
               150),
@@ -74,7 +78,7 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                         "cudnn", "--repeats", "5"), 200),
         Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32",
                              "--steps", "20"), 150),
-        *experts[:2],
+        experts[0], experts_varied, experts[1],
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
         experts[2],
         Stage("collect_h50", ("benchmarks.collect_bench", "--episodes-per-task", "50", "--out",
