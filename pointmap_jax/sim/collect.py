@@ -35,7 +35,6 @@ from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import KitchenEnv, make_env
-from pointmap_jax.sim.experts import missing_experts
 from pointmap_jax.sim.rerender import jittered_poses, render_episode, scene_env
 from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
@@ -101,12 +100,8 @@ def collect(
     (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core).
     `deadline` (a `time.monotonic()` time): past it, no new batch starts; the episodes staged so far are kept and
     `OutOfTime` is raised (the same call resumes the collection)."""
-    no_expert = sorted(set(tasks) & set(missing_experts()))
-    if no_expert:
-        log.warning("no scripted expert for %s: skipped (listed under `no_expert` in collection.json)", no_expert)
-        tasks = [t for t in tasks if t not in no_expert]
     if not tasks:
-        raise ValueError(f"None of the tasks has a scripted expert ({no_expert}); see experts.missing_experts().")
+        raise ValueError("tasks is empty: name at least one task (sim.tasks.TASKS).")
     if camera_jitter not in rig.JITTER:
         raise ValueError(f"--camera-jitter must be one of {sorted(rig.JITTER)}, got {camera_jitter!r}")
     out = pathlib.Path(out)
@@ -115,7 +110,7 @@ def collect(
     with DatasetWriter(out, image_size=(image_size, image_size), workers=workers) as writer:
         # leaving early (an error, Ctrl-C) still commits every episode encoded so far: a re-run resumes there
         return _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-                        rerender_views, progress, no_expert, deadline, layouts, tuple(spawn_deviation_m))  # fmt: skip
+                        rerender_views, progress, deadline, layouts, tuple(spawn_deviation_m))  # fmt: skip
 
 
 class OutOfTime(RuntimeError):
@@ -123,7 +118,7 @@ class OutOfTime(RuntimeError):
 
 
 def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-             rerender_views, progress, no_expert, deadline, layouts, spawn_deviation_m) -> dict:  # fmt: skip
+             rerender_views, progress, deadline, layouts, spawn_deviation_m) -> dict:  # fmt: skip
     # progress of earlier, interrupted runs: attempts per task and the wall time of their completed batches
     progress_path = out / "_staging" / "progress.json"
     earlier = json.loads(progress_path.read_text()) if progress_path.exists() else {"attempts": {}, "wall_s": 0.0}
@@ -227,7 +222,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
         "rerender_views": rerender_views, "seed": seed, "wall_s": earlier_wall_s + time.perf_counter() - start,
         "resumed_wall_s": earlier_wall_s,
         "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
-        "short": short, "no_expert": no_expert, "num_episodes": None, "num_steps": None,
+        "short": short, "num_episodes": None, "num_steps": None,
         "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,
     }  # fmt: skip
     episodes = json.loads((version_dir / "metadata.json").read_text())["episodes"]

@@ -25,12 +25,10 @@ from mujoco import mjx
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
-from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import layouts as kitchen_layouts
-from pointmap_jax.sim import objects as obj
 from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
+from pointmap_jax.sim.handles import Handles, resolve_handles
 from pointmap_jax.sim.kitchen import (
-    FINGERS,
     SEEN_PALETTES,
     UNSEEN_PALETTES,
     KitchenLayout,
@@ -49,14 +47,6 @@ STYLES = {"seen": SEEN_PALETTES, "unseen": UNSEEN_PALETTES}
 # RoboCasa365's base spawn deviation, uniform +-(0.15 m along the counter, 0.05 m towards / away from it) around
 # the placement pose (its counter frame's x and y; here world y and x).
 ROBOCASA365_SPAWN_DEVIATION_M = (0.15, 0.05)
-# Joints the tasks read or set, by handle name -> MJCF joint name.
-_JOINTS = {
-    "drawer": "drawer_slide", "single_door": "single_cabinet_door_hinge",
-    "double_door_r": "double_cabinet_door_r_hinge", "double_door_l": "double_cabinet_door_l_hinge",
-    "microwave_door": "microwave_door_hinge", "sink_lever": "sink_lever_joint", "sink_spout": "sink_spout_joint",
-    **{f"knob_{loc}": f"knob_{loc}_joint" for loc in fx.KNOBS}, "finger": "panda_finger_left",
-}  # fmt: skip
-_GEOMS = ("microwave_start_button", "microwave_stop_button", "coffee_start_button")
 
 
 @struct.dataclass
@@ -94,35 +84,6 @@ def _layout_leaves(models: list[mujoco.MjModel]) -> tuple[tuple[int, np.ndarray]
     return tuple(varying)
 
 
-def _handles(model: mujoco.MjModel, spec: KitchenSpec, instances: str) -> dict:
-    """Static ids and constants the tasks use (Python ints / numpy arrays, closed over by the jitted functions)."""
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)  # fixture sites are static: their qpos0 positions hold in every episode
-    free = [model.body(b) for b in ("obj_box", "obj_sphere", "obj_capsule", "plate", "pan", "mug", "distractor")
-            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) >= 0]  # fmt: skip
-    sizes, proxies, rgb = obj.category_table(instances)
-    supports = spec.roles["support"] + [g for g in ("plate_base", "pan_base", "mug_base") if g in spec.surface]
-    return {
-        "qpos": {k: int(model.jnt_qposadr[model.joint(j).id]) for k, j in _JOINTS.items()},
-        "geoms": {g: model.geom(g).id for g in _GEOMS},
-        "geom_size": np.asarray(model.geom_size, np.float32),
-        "fingertips": tuple(model.geom(f).id for f in FINGERS),
-        "ee_site": model.site("panda_ee").id,
-        "wrist_camera": model.camera("panda_wrist").id,
-        "mount_body": model.body("robot_mount").id,
-        "layout": spec.layout,
-        "site_pos": {model.site(i).name: np.asarray(data.site_xpos[i], np.float32) for i in range(model.nsite)},
-        "sites": {model.site(i).name: i for i in range(model.nsite)},
-        "free_qpos": {b.name: int(model.jnt_qposadr[model.body_jntadr[b.id]]) for b in free},
-        "bodies": {b.name: b.id for b in free},
-        "support_geoms": {g: model.geom(g).id for g in supports},
-        "proxy_geoms": np.asarray([model.geom(f"obj_{p}").id for p in obj.PROXIES] if free else [], np.int32),
-        "category_sizes": sizes,
-        "category_proxy": proxies,
-        "category_rgb": rgb,
-    }
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class KitchenEnv:
     tasks: tuple[str, ...]
@@ -135,7 +96,7 @@ class KitchenEnv:
     arm: ArmIndices
     controller: ControllerConfig
     scene: RenderScene
-    handles: dict
+    handles: Handles
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
     anchors: np.ndarray  # [n_layouts, n_tasks, max_variants, 3] arm-mount world position per (layout, task, variant)
     contact_dims: np.ndarray  # [ncon] int32 condim of each MJX contact slot (grouped by condim, as MJX orders them)
@@ -144,7 +105,8 @@ class KitchenEnv:
     layout_specs: tuple = ()  # KitchenSpec per layout index (one for "fixed"; every varied layout otherwise)
     layout_draw: tuple[int, ...] = (0,)  # the layout indices this env's episodes draw from
     layout_leaves: tuple = ()  # (MJX model leaf index, [n_layouts, ...] values): what differs between layouts
-    layout_handles: dict = dataclasses.field(default_factory=dict)  # per-layout handles, stacked [n_layouts, ...]
+    # what differs between the layouts' handles, stacked [n_layouts, ...]: site_rest, geom_size, layout values
+    layout_handles: dict = dataclasses.field(default_factory=dict)
     spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # +- (along the counter, towards it) around the anchor
 
     cameras = rig.CAMERAS
@@ -158,7 +120,7 @@ class KitchenEnv:
 
     @property
     def has_objects(self) -> bool:
-        return len(self.handles["proxy_geoms"]) > 0
+        return len(self.handles.proxy_geoms) > 0
 
     def spread(self, devices=None) -> tuple["KitchenEnv", jax.sharding.NamedSharding]:
         """This env with its MJX model (its one device-placed constant) on every one of `devices` (default: the
@@ -178,18 +140,18 @@ class KitchenEnv:
         """ "fixed" (the one default layout) or "varied" (`sim.layouts.varied_layouts`): what a layout index names."""
         return "fixed" if self.layouts == "fixed" else "varied"
 
-    def handles_for(self, layout: jax.Array) -> dict:
+    def handles_for(self, layout: jax.Array) -> Handles:
         """The handles of layout index `layout` (int32 [], may be traced): its fixture sites at rest, geom sizes
         and `KitchenLayout` values, the rest as `handles`."""
         if not self.layout_leaves:
             return self.handles
         stacked = self.layout_handles
         values = {f: jnp.asarray(v)[layout] for f, v in stacked["layout"].items()}
-        return {
-            **self.handles, "site_pos": {n: jnp.asarray(v)[layout] for n, v in stacked["site_pos"].items()},
-            "geom_size": jnp.asarray(stacked["geom_size"])[layout],
-            "layout": dataclasses.replace(self.handles["layout"], **values),
-        }  # fmt: skip
+        return dataclasses.replace(
+            self.handles, site_rest=jnp.asarray(stacked["site_rest"])[layout],
+            geom_size=jnp.asarray(stacked["geom_size"])[layout],
+            layout=dataclasses.replace(self.handles.layout, **values),
+        )  # fmt: skip
 
     def model(self, state: EnvState) -> mjx.Model:
         """This episode's model: the compiled one with the episode's layout (its positions and sizes), the arm
@@ -201,11 +163,11 @@ class KitchenEnv:
             for index, values in self.layout_leaves:
                 leaves[index] = jnp.asarray(values)[state.layout]
             model = jax.tree.unflatten(treedef, leaves)
-        body_pos = model.body_pos.at[self.handles["mount_body"]].set(state.mount_pos)
+        body_pos = model.body_pos.at[self.handles.mount_body].set(state.mount_pos)
         model = model.replace(body_pos=body_pos)
         if self.has_objects:
             geom = target_geom(self.handles, state.variant)
-            size = jnp.asarray(self.handles["category_sizes"])[state.variant]
+            size = jnp.asarray(self.handles.category_sizes)[state.variant]
             model = model.replace(geom_size=model.geom_size.at[geom].set(size))
         return model
 
@@ -214,7 +176,7 @@ class KitchenEnv:
         rgba = jnp.asarray(self.palettes)[state.palette]
         if self.has_objects:
             geom = target_geom(self.handles, state.variant)
-            rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles["category_rgb"])[state.variant])
+            rgba = rgba.at[geom, :3].set(jnp.asarray(self.handles.category_rgb)[state.variant])
         return rgba
 
     def reset(
@@ -302,7 +264,7 @@ class KitchenEnv:
         d = state.data
         base = geo.make_pose(d.xmat[self.arm.base_body].reshape(3, 3), d.xpos[self.arm.base_body])
         third = geo.compose(base[None], state.camera_poses)
-        wrist = self.handles["wrist_camera"]
+        wrist = self.handles.wrist_camera
         pos = jnp.concatenate([third[:, :3, 3], d.cam_xpos[wrist][None]], axis=0)
         rot = jnp.concatenate([third[:, :3, :3], d.cam_xmat[wrist].reshape(1, 3, 3)], axis=0)
         return pos, rot, geo.pose_inverse(base)
@@ -376,7 +338,7 @@ class KitchenEnv:
             "ee_pos": ee_pos,
             "ee_quat": geo.mat_to_quat(ee_rot),
             "joint_pos": d.qpos[jnp.asarray(self.arm.qpos)],
-            "gripper": d.qpos[self.handles["qpos"]["finger"]][None],
+            "gripper": d.qpos[self.handles.finger_qpos][None],
             "task": state.task,
             "variant": state.variant,
         }
@@ -385,7 +347,7 @@ class KitchenEnv:
         """One (unbatched) state as a MuJoCo model copy (this episode's mount and palette) and data, e.g. to
         render it with `mujoco.Renderer`."""
         model = mujoco.MjModel.from_xml_string(self.layout_specs[int(state.layout)].xml)
-        model.body_pos[self.handles["mount_body"]] = np.asarray(state.mount_pos)
+        model.body_pos[self.handles.mount_body] = np.asarray(state.mount_pos)
         model.geom_size[:] = np.asarray(self.model(state).geom_size)
         model.geom_rgba[:] = np.asarray(self.episode_rgba(state))
         data = mujoco.MjData(model)
@@ -456,17 +418,17 @@ def make_env(
     layout_leaves, layout_handles = (), {}
     if len(specs) > 1:
         layout_leaves = _layout_leaves(models)
-        per_layout = [_handles(m, s, instances) for m, s in zip(models, specs, strict=True)]
+        per_layout = [resolve_handles(m, s, instances) for m, s in zip(models, specs, strict=True)]
         layout_handles = {
-            "site_pos": {n: np.stack([h["site_pos"][n] for h in per_layout]) for n in per_layout[0]["site_pos"]},
-            "geom_size": np.stack([h["geom_size"] for h in per_layout]),
+            "site_rest": np.stack([h.site_rest for h in per_layout]),
+            "geom_size": np.stack([h.geom_size for h in per_layout]),
             "layout": {f.name: np.asarray([getattr(s.layout, f.name) for s in specs], np.float32)
                        for f in dataclasses.fields(KitchenLayout)},
         }  # fmt: skip
     return KitchenEnv(
         tasks=names, camera_jitter=camera_jitter, image_size=image_size, style=style, spec=spec, mj_model=model,
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
-        scene=RenderScene.from_model(model), handles=_handles(model, spec, instances),
+        scene=RenderScene.from_model(model), handles=resolve_handles(model, spec, instances),
         palettes=palette_rgba(model, spec),
         anchors=anchors, render_options=tuple(sorted((render_options or {}).items())),
         contact_dims=np.asarray(mjx.make_data(model)._impl.contact.dim, np.int32),

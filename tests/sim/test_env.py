@@ -17,11 +17,14 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import make_env, objects
-from pointmap_jax.sim.experts import MAX_WAYPOINTS, ExpertState, _tilted_lowest, expert_action, position_step
+from pointmap_jax.sim.experts import ExpertState, expert_action, position_step
+from pointmap_jax.sim.handles import Handles
 from pointmap_jax.sim.kitchen import MAX_CONTACT_POINTS, SEEN_PALETTES, UNSEEN_PALETTES
 from pointmap_jax.sim.renderer import render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks import placement as pl
+from pointmap_jax.sim.tasks.carry import tilted_lowest
+from pointmap_jax.sim.tasks.waypoints import MAX_WAYPOINTS
 from tests.sim.mujoco_reference import depth_and_geom_ids
 
 SIZE = 48
@@ -29,29 +32,29 @@ HALF_PI = math.pi / 2
 FIXTURE_TASKS = sorted(t for t in TASKS if TASKS[t].family == "kitchen")
 
 
-def _solved(h: dict, qpos: jax.Array, flags: jax.Array, variant: int, task: str):
+def _solved(h: Handles, qpos: jax.Array, flags: jax.Array, variant: int, task: str):
     """A configuration each task counts as solved, written from RoboCasa's thresholds (docs/simulator.md,
     "RoboCasa facts"): doors at 0.95 / 0.02 of pi/2 (sign per hinge side), the drawer at 0.97 / 0.02 of 0.55 x
     depth, the lever at 0.45 / 0 rad, the spout 40 degrees to the requested side, a knob at 1.0 / 0 rad, latched
     flags set."""
     q, f = qpos, flags
     drawer = fx.DRAWER_OPEN_STROKE_M
-    doors_single = (("single_door", 1.0), ("microwave_door", -1.0))
+    doors_single = ((h.single_door.qpos, 1.0), (h.microwave_door.qpos, -1.0))
     match task:
         case "OpenDrawer" | "CloseDrawer":
-            q = q.at[h["qpos"]["drawer"]].set((0.97 if task == "OpenDrawer" else 0.02) * drawer)
+            q = q.at[h.drawer_qpos].set((0.97 if task == "OpenDrawer" else 0.02) * drawer)
         case "OpenSingleDoor" | "CloseSingleDoor":
             door, sign = doors_single[variant]
-            q = q.at[h["qpos"][door]].set(sign * (0.95 if task.startswith("Open") else 0.02) * HALF_PI)
+            q = q.at[door].set(sign * (0.95 if task.startswith("Open") else 0.02) * HALF_PI)
         case "OpenDoubleDoor" | "CloseDoubleDoor":
             value = (0.95 if task.startswith("Open") else 0.02) * HALF_PI
-            q = q.at[h["qpos"]["double_door_r"]].set(value).at[h["qpos"]["double_door_l"]].set(-value)
+            q = q.at[h.double_door_r.qpos].set(value).at[h.double_door_l.qpos].set(-value)
         case "TurnOnSinkFaucet" | "TurnOffSinkFaucet":
-            q = q.at[h["qpos"]["sink_lever"]].set(0.45 if task == "TurnOnSinkFaucet" else 0.0)
+            q = q.at[h.sink.lever_qpos].set(0.45 if task == "TurnOnSinkFaucet" else 0.0)
         case "TurnSinkSpout":
-            q = q.at[h["qpos"]["sink_spout"]].set(math.radians(40) * (-1 if variant == 0 else 1))
+            q = q.at[h.sink.spout_qpos].set(math.radians(40) * (-1 if variant == 0 else 1))
         case "TurnOnStove" | "TurnOffStove":
-            q = q.at[h["qpos"][f"knob_{fx.KNOBS[variant]}"]].set(1.0 if task == "TurnOnStove" else 0.0)
+            q = q.at[h.knobs[variant].qpos].set(1.0 if task == "TurnOnStove" else 0.0)
         case "TurnOnMicrowave" | "TurnOffMicrowave":
             f = f.at[FLAGS.index("microwave_on")].set(task == "TurnOnMicrowave")
         case _:
@@ -107,7 +110,7 @@ def test_the_water_lever_holds_while_the_arm_holds_still(env, fns):
     reset, step, _, success = fns
     index = env.tasks.index("TurnOffSinkFaucet")
     state = reset(jax.random.key(3), index)
-    lever = env.handles["qpos"]["sink_lever"]
+    lever = env.handles.sink.lever_qpos
     start = float(state.data.qpos[lever])
     hold = jnp.asarray([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
     for _ in range(20):  # one second
@@ -142,19 +145,19 @@ def test_microwave_and_coffee_state_machines(env, fns):
     state = fns[0](jax.random.key(0), env.tasks.index("TurnOnMicrowave"))
     data = state.data
 
-    def finger_at(geom_name):
-        pos = data.geom_xpos.at[jnp.asarray(h["fingertips"])].set(data.geom_xpos[h["geoms"][geom_name]])
+    def finger_at(geom):
+        pos = data.geom_xpos.at[jnp.asarray(h.fingertips)].set(data.geom_xpos[geom])
         return data.replace(geom_xpos=pos)
 
     off = jnp.zeros(len(FLAGS), bool)
-    on = update_flags(h, finger_at("microwave_start_button"), off)
+    on = update_flags(h, finger_at(h.buttons.microwave_start), off)
     assert bool(on[FLAGS.index("microwave_on")]) and not bool(on[FLAGS.index("coffee_on")])
     assert not bool(update_flags(h, data, off)[FLAGS.index("microwave_on")])  # nobody touches: stays off
     assert bool(update_flags(h, data, on)[FLAGS.index("microwave_on")])  # stays on
-    assert not bool(update_flags(h, finger_at("microwave_stop_button"), on)[FLAGS.index("microwave_on")])
-    opened = data.replace(qpos=data.qpos.at[h["qpos"]["microwave_door"]].set(-0.3))
+    assert not bool(update_flags(h, finger_at(h.buttons.microwave_stop), on)[FLAGS.index("microwave_on")])
+    opened = data.replace(qpos=data.qpos.at[h.microwave_door.qpos].set(-0.3))
     assert not bool(update_flags(h, opened, on)[FLAGS.index("microwave_on")])
-    coffee = update_flags(h, finger_at("coffee_start_button"), off)  # the button exists in both kitchens
+    coffee = update_flags(h, finger_at(h.buttons.coffee_start), off)  # the button exists in both kitchens
     assert bool(coffee[FLAGS.index("coffee_on")]) and bool(update_flags(h, data, coffee)[FLAGS.index("coffee_on")])
 
 
@@ -208,7 +211,7 @@ def test_palettes_follow_the_style_and_match_mujoco_colours(env, fns):
     counter = model.geom("counter_left").id
     np.testing.assert_allclose(model.geom_rgba[counter], env_seen.palettes[int(one.palette), counter])
     np.testing.assert_allclose(data.xpos[model.body("robot_mount").id], np.asarray(one.mount_pos), atol=1e-6)
-    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot_mount") == env_seen.handles["mount_body"]
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot_mount") == env_seen.handles.mount_body
 
 
 def test_unknown_task_jitter_and_style_are_named():
@@ -242,7 +245,7 @@ def with_qpos(env, state, qpos):
 
 
 def _free_pos(env, qpos, body, pos):
-    adr = env.handles["free_qpos"][body]
+    adr = env.handles.free_bodies[body].qpos
     return (
         qpos.at[adr : adr + 3].set(jnp.asarray(pos, jnp.float32)).at[adr + 3 : adr + 7].set(jnp.asarray([1.0, 0, 0, 0]))
     )
@@ -253,12 +256,12 @@ def _object_solved(env, state, task):
     on the counter, on the plate or in the pan; the mug at the dispenser's receptacle site."""
     h, q = env.handles, state.data.qpos
     variant = int(state.variant)
-    proxy = objects.PROXIES[int(h["category_proxy"][variant])]
-    size = h["category_sizes"][variant]
+    proxy = objects.PROXIES[int(h.category_proxy[variant])]
+    size = h.category_sizes[variant]
     rest = size[2] if proxy == "box" else size[0]
     target = f"obj_{proxy}"
     layout = env.spec.layout
-    body = {b: np.asarray(state.data.xpos[i]) for b, i in h["bodies"].items()}
+    body = {b: np.asarray(state.data.xpos[fb.body]) for b, fb in h.free_bodies.items()}
     plate_top = body["plate"][2] + 0.006
     match task:
         case "PnPCounterToCabinet":
@@ -274,7 +277,7 @@ def _object_solved(env, state, task):
                 env, q, target, (body["pan"][0], body["pan"][1] - 0.02, body["pan"][2] + 0.005 + rest + 0.001)
             )
         case "CoffeeSetupMug":
-            site = h["site_pos"]["coffee_receptacle"]
+            site = h.site_rest[h.coffee_receptacle]
             q = _free_pos(env, q, "mug", (site[0] + 0.01, site[1], site[2] + 0.005))
         case "CoffeeServeMug":
             q = _free_pos(env, q, "mug", (0.25, layout.coffee_y + 0.3, fx.COUNTER_TOP_M + 0.0045))
@@ -296,7 +299,8 @@ def test_object_task_resets_settles_and_succeeds(objects_env, objects_fns, task)
     for _ in range(3):
         state = step(state, jnp.zeros(7).at[6].set(-1.0))
     assert np.isfinite(np.asarray(state.data.qpos)).all() and not bool(success(state))
-    for name, i in env.handles["bodies"].items():  # objects rest where the task put them
+    for name, body in env.handles.free_bodies.items():  # objects rest where the task put them
+        i = body.body
         assert np.linalg.norm(np.asarray(state.data.xpos[i]) - before[i]) < 0.01, f"{task}: {name} moved"
     solved, qpos = _object_solved(env, state, task)
     solved = forward(solved, qpos)
@@ -412,13 +416,13 @@ def test_position_step_keeps_its_direction():
 
 
 def test_tilted_lowest_point_matches_the_rotated_object(objects_env):
-    """`_tilted_lowest` (the clearance of an object carried into an enclosure) against the object itself in float64:
+    """`tilted_lowest` (the clearance of an object carried into an enclosure) against the object itself in float64:
     a box's corners, a capsule's segment ends (less its radius) and a sphere, held with the long axis along the
     hand's x and turned with the hand about the closing axis (world y) by pitch x 90 deg; the lowest point's
     depth below the centre."""
     h = objects_env.handles
     for variant, category in enumerate(objects.CATEGORIES):
-        size = np.asarray(h["category_sizes"][variant], np.float64)
+        size = np.asarray(h.category_sizes[variant], np.float64)
         if category.proxy == "box":
             points, radius = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size, 0.0
         elif category.proxy == "capsule":
@@ -431,7 +435,7 @@ def test_tilted_lowest_point_matches_the_rotated_object(objects_env):
                 [[math.cos(angle), 0, math.sin(angle)], [0, 1, 0], [-math.sin(angle), 0, math.cos(angle)]]
             )
             expected = -((points @ about_y.T)[:, 2].min() - radius)
-            got = float(_tilted_lowest(h, variant, pitch))
+            got = float(tilted_lowest(h, variant, pitch))
             assert got == pytest.approx(expected, abs=1e-6), f"{category.name} at pitch {pitch}"
 
 
@@ -462,7 +466,7 @@ def lifted(objects_env, objects_fns):
             action, expert = act(state, expert)
             state = step(state, action)
             if int(expert.phase) == 3 and finger_at_close is None:  # the grasp closed, the lift begins
-                finger_at_close = float(state.data.qpos[h["qpos"]["finger"]])
+                finger_at_close = float(state.data.qpos[h.finger_qpos])
             if int(expert.phase) >= 4:
                 break
         out[category] = (state, start, finger_at_close)
@@ -478,10 +482,10 @@ def test_expert_grasp_lifts_each_proxy_kind(objects_env, lifted):
     h = env.handles
     for category, (state, start, finger_at_close) in lifted.items():
         variant = int(state.variant)
-        size = h["category_sizes"][variant]  # this env's instance split
+        size = h.category_sizes[variant]  # this env's instance split
         width = size[1] if objects.CATEGORIES[variant].proxy == "box" else size[0]
         assert finger_at_close == pytest.approx(width, abs=0.002), f"{category}: pads closed to {finger_at_close}"
-        obj, ee = np.asarray(_target(env, state)), np.asarray(state.data.site_xpos[h["ee_site"]])
+        obj, ee = np.asarray(_target(env, state)), np.asarray(state.data.site_xpos[h.ee_site])
         assert obj[2] - start[2] > 0.08, f"{category} was not lifted ({start} -> {obj})"
         assert np.linalg.norm(obj - ee) < 0.025, f"{category} is not between the pads ({obj} vs TCP {ee})"
 
@@ -519,8 +523,8 @@ def test_a_dropped_object_lands_on_the_floor(objects_env, objects_fns):
     reset, step, _, _ = objects_fns
     state = reset(jax.random.key(0), env.tasks.index("PnPCounterToCabinet"))
     variant = int(state.variant)
-    proxy = objects.PROXIES[int(env.handles["category_proxy"][variant])]
-    size = env.handles["category_sizes"][variant]
+    proxy = objects.PROXIES[int(env.handles.category_proxy[variant])]
+    size = env.handles.category_sizes[variant]
     rest = size[2] if proxy == "box" else size[0]
     qpos = _free_pos(env, state.data.qpos, f"obj_{proxy}", (0.30, env.spec.layout.sink_y - 0.5, 0.30))
     state = state.replace(data=state.data.replace(qpos=qpos))
@@ -544,10 +548,10 @@ def test_a_rolled_object_on_the_plate_still_counts(objects_env, objects_fns, pro
         for s in (reset(jax.random.key(seed), index) for seed in range(200))
         if objects.CATEGORIES[int(s.variant)].proxy == proxy
     )
-    radius, half_length = (float(x) for x in env.handles["category_sizes"][int(state.variant)][:2])
-    plate = np.asarray(state.data.xpos[env.handles["bodies"]["plate"]])
+    radius, half_length = (float(x) for x in env.handles.category_sizes[int(state.variant)][:2])
+    plate = np.asarray(state.data.xpos[env.handles.free_bodies["plate"].body])
     qpos = _free_pos(env, state.data.qpos, f"obj_{proxy}", (plate[0], plate[1], plate[2] + 0.006 + radius + 0.001))
-    adr = env.handles["free_qpos"][f"obj_{proxy}"]
+    adr = env.handles.free_bodies[f"obj_{proxy}"].qpos
 
     def posed(angle, axis):
         axis = np.asarray(axis) / np.linalg.norm(axis)

@@ -68,7 +68,7 @@ def test_an_episodes_model_is_its_layouts_own_model(env, states):
         drawn.add(k)
         assert k in layouts.SEEN_LAYOUTS
         own = mujoco.MjModel.from_xml_string(env.layout_specs[k].xml)
-        own.body_pos[env.handles["mount_body"]] = np.asarray(state.mount_pos)
+        own.body_pos[env.handles.mount_body] = np.asarray(state.mount_pos)
         for a, b in zip(jax.tree.leaves(env.model(state)), jax.tree.leaves(mjx.put_model(own)), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         assert env.layout_specs[k].layout == layouts.varied_layouts()[k]

@@ -1,12 +1,14 @@
 """Task registry: `TASKS[name]` -> Task (RoboCasa's instruction templates, initial-state sampler, success check,
-horizon, and where the robot stands).
+horizon, where the robot stands, and its scripted expert).
 
 One file per RoboCasa task file (kitchen_doors, kitchen_drawer, kitchen_microwave, kitchen_sink, kitchen_stove,
-kitchen_coffee, ...); each registers its tasks here on import. A task's `init(key, h, qpos)` returns
-(qpos with the task's fixture state, variant, fixture flags): the variant indexes the task's instructions
-and anchors (which drawer side, which knob, spout direction, cabinet or microwave door). `success(h, data,
-variant, flags)` is RoboCasa's check; `flags` carries the latched fixture states (`FLAGS`) that RoboCasa keeps
-as Python attributes, updated once per control step by `update_flags`.
+kitchen_coffee, ...); each registers its tasks here on import, each task with its expert beside it. `h` is the
+kitchen's `sim.handles.Handles`. A task's `init(key, h, qpos)` returns (qpos with the task's fixture state,
+variant, fixture flags): the variant indexes the task's instructions and anchors (which drawer side, which
+knob, spout direction, cabinet or microwave door). `success(h, data, variant, flags)` is RoboCasa's check;
+`flags` carries the latched fixture states (`FLAGS`) that RoboCasa keeps as Python attributes, updated once per
+control step by `update_flags`. `expert(h, data, variant)` returns the waypoints (`tasks.waypoints`) that the
+expert follows from this state (`sim.experts.expert_action`).
 """
 
 import dataclasses
@@ -16,14 +18,17 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from pointmap_jax.sim.handles import Handles
+
 FLAGS = ("microwave_on", "coffee_on")
 NUM_FLAGS = len(FLAGS)
 BUTTON_FAR_M = 0.15  # RoboCasa: the gripper must leave a pressed button by this much
 OBJECT_FAR_M = 0.25
 TOUCH_MARGIN_M = 0.003
 
-InitFn = Callable[[jax.Array, dict, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
-SuccessFn = Callable[[dict, object, jax.Array, jax.Array], jax.Array]
+InitFn = Callable[[jax.Array, Handles, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
+SuccessFn = Callable[[Handles, object, jax.Array, jax.Array], jax.Array]
+ExpertFn = Callable[[Handles, object, jax.Array], "Waypoints"]  # noqa: F821  (tasks.waypoints.Waypoints)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +41,7 @@ class Task:
     horizon: int  # control steps (20 Hz), RoboCasa's evaluation horizon
     init: InitFn
     success: SuccessFn
+    expert: ExpertFn
 
     def anchor(self, variant: int) -> str:
         return self.anchors[variant if len(self.anchors) > 1 else 0]
@@ -89,34 +95,34 @@ def boxes_overlap(pos_a, rot_a, half_a, pos_b, rot_b, half_b) -> jax.Array:
     return ~jnp.any(separated)
 
 
-def touching(h: dict, data, geom: int) -> jax.Array:
+def touching(h: Handles, data, geom: int) -> jax.Array:
     """Whether a fingertip touches box geom `geom`: a fingertip box intersects the geom's box grown by a 3 mm
     margin (RoboCasa counts a MuJoCo contact between any gripper geom and the button)."""
-    half = jnp.asarray(h["geom_size"][geom], jnp.float32) + TOUCH_MARGIN_M
+    half = jnp.asarray(h.geom_size[geom], jnp.float32) + TOUCH_MARGIN_M
     rot = data.geom_xmat[geom].reshape(3, 3)
     hits = [
         boxes_overlap(data.geom_xpos[geom], rot, half, data.geom_xpos[f], data.geom_xmat[f].reshape(3, 3),
-                      jnp.asarray(h["geom_size"][f], jnp.float32))
-        for f in h["fingertips"]
+                      jnp.asarray(h.geom_size[f], jnp.float32))
+        for f in h.fingertips
     ]  # fmt: skip
     return jnp.any(jnp.stack(hits))
 
 
-def gripper_distance(h: dict, data, geom: int) -> jax.Array:
+def gripper_distance(h: Handles, data, geom: int) -> jax.Array:
     """Distance (m) from the EE site to a geom's centre."""
-    return jnp.linalg.norm(data.site_xpos[h["ee_site"]] - data.geom_xpos[geom])
+    return jnp.linalg.norm(data.site_xpos[h.ee_site] - data.geom_xpos[geom])
 
 
-def update_flags(h: dict, data, flags: jax.Array) -> jax.Array:
+def update_flags(h: Handles, data, flags: jax.Array) -> jax.Array:
     """Once per control step, after the action (RoboCasa's `update_state`): the microwave runs while its door is
     closed, toggled by its start / stop buttons (door open => off); the coffee machine latches on at the first
     touch of its start button."""
     on = flags[FLAGS.index("microwave_on")]
-    door_open = hinge_openness(data, h["qpos"]["microwave_door"], -1.0) > 0.005
-    pressed_stop = touching(h, data, h["geoms"]["microwave_stop_button"])
-    pressed_start = touching(h, data, h["geoms"]["microwave_start_button"])
+    door_open = hinge_openness(data, h.microwave_door.qpos, h.microwave_door.sign) > 0.005
+    pressed_stop = touching(h, data, h.buttons.microwave_stop)
+    pressed_start = touching(h, data, h.buttons.microwave_start)
     on = jnp.where(door_open, False, jnp.where(on, ~pressed_stop, pressed_start))
-    coffee_on = flags[FLAGS.index("coffee_on")] | touching(h, data, h["geoms"]["coffee_start_button"])
+    coffee_on = flags[FLAGS.index("coffee_on")] | touching(h, data, h.buttons.coffee_start)
     return flags.at[FLAGS.index("microwave_on")].set(on).at[FLAGS.index("coffee_on")].set(coffee_on)
 
 

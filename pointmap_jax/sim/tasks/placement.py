@@ -17,6 +17,7 @@ Checks, all on world-frame geometry of the current state:
 import jax
 import jax.numpy as jnp
 
+from pointmap_jax.sim.handles import Handles
 from pointmap_jax.sim.objects import PROXIES
 from pointmap_jax.sim.tasks import OBJECT_FAR_M
 
@@ -27,8 +28,8 @@ def yaw_quat(yaw: jax.Array) -> jax.Array:
     return jnp.stack([jnp.cos(yaw / 2), 0.0 * yaw, 0.0 * yaw, jnp.sin(yaw / 2)])
 
 
-def place(qpos: jax.Array, h: dict, body: str, pos: jax.Array, yaw: jax.Array | float = 0.0) -> jax.Array:
-    adr = h["free_qpos"][body]
+def place(qpos: jax.Array, h: Handles, body: str, pos: jax.Array, yaw: jax.Array | float = 0.0) -> jax.Array:
+    adr = h.free_bodies[body].qpos
     return qpos.at[adr : adr + 3].set(pos).at[adr + 3 : adr + 7].set(yaw_quat(jnp.asarray(yaw, jnp.float32)))
 
 
@@ -43,24 +44,24 @@ def sample_yaw(key: jax.Array, degrees=(-45.0, 45.0)) -> jax.Array:
     return jnp.deg2rad(jax.random.uniform(key, (), minval=degrees[0], maxval=degrees[1]))
 
 
-def target_half_height(h: dict, category: jax.Array) -> jax.Array:
+def target_half_height(h: Handles, category: jax.Array) -> jax.Array:
     """Centre height above the support of the category's proxy at rest (box on a face, capsule lying down)."""
-    size = jnp.asarray(h["category_sizes"])[category]
-    proxy = jnp.asarray(h["category_proxy"])[category]
+    size = jnp.asarray(h.category_sizes)[category]
+    proxy = jnp.asarray(h.category_proxy)[category]
     return jnp.where(proxy == PROXIES.index("box"), size[2], size[0])
 
 
-def place_target(qpos, h: dict, category: jax.Array, xy: jax.Array, support_z, yaw) -> jax.Array:
+def place_target(qpos, h: Handles, category: jax.Array, xy: jax.Array, support_z, yaw) -> jax.Array:
     """Poses the category's proxy on a support at height `support_z`; the other proxies keep their qpos."""
     pos = jnp.concatenate([xy, jnp.asarray(support_z, jnp.float32)[None] + target_half_height(h, category) + 0.002])
-    proxy = jnp.asarray(h["category_proxy"])[category]
+    proxy = jnp.asarray(h.category_proxy)[category]
     for i, name in enumerate(PROXIES):
         qpos = jnp.where(proxy == i, place(qpos, h, f"obj_{name}", pos, yaw), qpos)
     return qpos
 
 
-def target_geom(h: dict, category: jax.Array) -> jax.Array:
-    return jnp.asarray(h["proxy_geoms"])[jnp.asarray(h["category_proxy"])[category]]
+def target_geom(h: Handles, category: jax.Array) -> jax.Array:
+    return jnp.asarray(h.proxy_geoms)[jnp.asarray(h.category_proxy)[category]]
 
 
 _CORNER_SIGNS = tuple((sx, sy, sz) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1))
@@ -72,12 +73,12 @@ def _geom_corners(data, geom, local_half: jax.Array, aligned: jax.Array | bool =
     return data.geom_xpos[geom] + (jnp.asarray(_CORNER_SIGNS, jnp.float32) * local_half) @ rot.T
 
 
-def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
+def target_corners(h: Handles, data, category: jax.Array) -> jax.Array:
     """World corners [8, 3] of the active proxy's bounding box: a box's own (oriented) box; for a sphere or a
     capsule the exact world-aligned box, half-extents r + half_length * |axis| (axis: the capsule's local z in
     the world; a sphere's half-length is 0)."""
-    size = jnp.asarray(h["category_sizes"])[category]
-    proxy = jnp.asarray(h["category_proxy"])[category]
+    size = jnp.asarray(h.category_sizes)[category]
+    proxy = jnp.asarray(h.category_proxy)[category]
     geom = target_geom(h, category)
     axis = data.geom_xmat[geom].reshape(3, 3)[:, 2]
     # Round shapes' extents do not turn with their local frame: a rolled sphere's rotated bounding cube reaches up
@@ -88,11 +89,11 @@ def target_corners(h: dict, data, category: jax.Array) -> jax.Array:
     return _geom_corners(data, geom, half, aligned=~is_box)
 
 
-def body_pos(h: dict, data, body: str) -> jax.Array:
-    return data.xpos[h["bodies"][body]]
+def body_pos(h: Handles, data, body: str) -> jax.Array:
+    return data.xpos[h.free_bodies[body].body]
 
 
-def target_pos(h: dict, data, category: jax.Array) -> jax.Array:
+def target_pos(h: Handles, data, category: jax.Array) -> jax.Array:
     return data.geom_xpos[target_geom(h, category)]
 
 
@@ -101,30 +102,31 @@ def inside_box(corners: jax.Array, lo, hi, tolerance: float = 0.05) -> jax.Array
     return jnp.all((corners >= lo) & (corners <= hi))
 
 
-def interior(h: dict, name: str) -> tuple[jax.Array, jax.Array]:
-    """(lo [3], hi [3]) world corners of a fixture's interior box (its `<name>_interior_lo/hi` sites)."""
-    return jnp.asarray(h["site_pos"][f"{name}_interior_lo"]), jnp.asarray(h["site_pos"][f"{name}_interior_hi"])
+def interior(h: Handles, name: str) -> tuple[jax.Array, jax.Array]:
+    """(lo [3], hi [3]) world corners of a fixture's interior box (its `<name>_interior_lo/hi` sites at rest)."""
+    box = h.interiors[name]
+    return jnp.asarray(h.site_rest[box.lo]), jnp.asarray(h.site_rest[box.hi])
 
 
-def support_top(h: dict, data, name: str) -> jax.Array:
+def support_top(h: Handles, data, name: str) -> jax.Array:
     """World z of a support geom's top face (a fixture's, or a plate's / pan's `<name>_base`), where it is now."""
-    geom = h["support_geoms"][name]
-    return data.geom_xpos[geom][2] + h["geom_size"][geom][2]
+    geom = h.supports[name]
+    return data.geom_xpos[geom][2] + h.geom_size[geom][2]
 
 
-def resting_on(h: dict, data, corners: jax.Array, origin: jax.Array, supports: tuple[str, ...]) -> jax.Array:
+def resting_on(h: Handles, data, corners: jax.Array, origin: jax.Array, supports: tuple[str, ...]) -> jax.Array:
     """The object's lowest point within CONTACT_GAP_M of any support's top face, its origin over that face."""
     bottom = jnp.min(corners[:, 2])
     hits = []
     for name in supports:
-        geom = h["support_geoms"][name]
-        centre, half = data.geom_xpos[geom], jnp.asarray(h["geom_size"][geom])
+        geom = h.supports[name]
+        centre, half = data.geom_xpos[geom], jnp.asarray(h.geom_size[geom])
         over = jnp.all(jnp.abs(origin[:2] - centre[:2]) <= half[:2])
         hits.append(over & (jnp.abs(bottom - support_top(h, data, name)) <= CONTACT_GAP_M))
     return jnp.any(jnp.stack(hits))
 
 
-def in_receptacle(h: dict, data, corners, origin, receptacle: str, threshold: float) -> jax.Array:
+def in_receptacle(h: Handles, data, corners, origin, receptacle: str, threshold: float) -> jax.Array:
     """On the receptacle's floor (within CONTACT_GAP_M above it, up to its rim) and xy within `threshold`."""
     top = support_top(h, data, f"{receptacle}_base")
     bottom = jnp.min(corners[:, 2])
@@ -132,11 +134,11 @@ def in_receptacle(h: dict, data, corners, origin, receptacle: str, threshold: fl
     return near & (bottom >= top - CONTACT_GAP_M) & (bottom <= top + 2 * CONTACT_GAP_M)
 
 
-def gripper_far(h: dict, data, origin: jax.Array, distance: float = OBJECT_FAR_M) -> jax.Array:
-    return jnp.linalg.norm(data.site_xpos[h["ee_site"]] - origin) > distance
+def gripper_far(h: Handles, data, origin: jax.Array, distance: float = OBJECT_FAR_M) -> jax.Array:
+    return jnp.linalg.norm(data.site_xpos[h.ee_site] - origin) > distance
 
 
-def receptacle_corners(h: dict, data, name: str) -> jax.Array:
+def receptacle_corners(h: Handles, data, name: str) -> jax.Array:
     """World corners of a receptacle's base box (`<name>_base`)."""
-    geom = h["support_geoms"][f"{name}_base"]
-    return _geom_corners(data, geom, jnp.asarray(h["geom_size"][geom]))
+    geom = h.supports[f"{name}_base"]
+    return _geom_corners(data, geom, jnp.asarray(h.geom_size[geom]))
