@@ -16,7 +16,8 @@ the study's report (everything small; no data or checkpoints) and `OUT/queue.jso
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
 two issues' goals), then the expert tables under fixed cameras, in varied kitchens and under randomized cameras
 (about 5-7 minutes each; the objects family is too slow for the CPU), then the GPU study (about 25 minutes in
-resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size closed-loop evaluation, plucker_depth's training step).
+resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size
+closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
 in it still parses and runs.
 """
@@ -69,8 +70,10 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     ]
     # The same table in kitchens that vary (issue R): the 10 training layouts and RoboCasa365's spawn deviation;
     # against experts_fixed it says whether the experts keep their success when the kitchen moves.
-    experts_varied = Stage("experts_varied", ("benchmarks.eval_bench", "--episodes", "50", "--cameras", "fixed",
-                                              "--layouts", "seen", "--spawn-deviation", "0.15", "0.05"), 300)
+    varied = ("--layouts", "seen", "--spawn-deviation", "0.15", "0.05")
+    experts_varied = Stage(
+        "experts_varied", ("benchmarks.eval_bench", "--episodes", "50", "--cameras", "fixed", *varied), 300
+    )
     return [
         Stage("sim", ("benchmarks.sim_bench", "--batch", "256", "2048", "--steps", "5", "--repeats", "3", "--cull"),
               150),
