@@ -29,8 +29,8 @@ from pointmap_jax import geometry as geo
 from pointmap_jax.models import flops, policies
 from pointmap_jax.models.attention import ATTENTION
 from pointmap_jax.models.geometry_encoders import GeometryConfig
-from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0Config, preprocess_observation
+from pointmap_jax.models.observation import Observation, preprocess_observation
+from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.smolvla import SmolVLAConfig
 from pointmap_jax.training.optimizer import OptimizerConfig, ScheduleConfig, make_optimizer
 from pointmap_jax.training.train_step import init_train_state, make_train_step
@@ -57,7 +57,7 @@ def fake_batch(config: policies.ModelConfig, batch: int, key: jax.Array) -> tupl
 
 
 def _analytic(config: policies.ModelConfig) -> bool:
-    return policies.kind(config) == "pi0"
+    return policies.family(config).train_step_flops is not None
 
 
 def bench_latency(

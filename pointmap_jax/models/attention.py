@@ -8,6 +8,7 @@
 """
 
 import jax
+import jax.numpy as jnp
 
 ATTENTION = ("einsum", "xla", "cudnn")
 
@@ -21,3 +22,12 @@ def fused_attention(q: jax.Array, k: jax.Array, v: jax.Array, mask: jax.Array | 
     """q [B, T, N, H] already scaled by 1 / sqrt(H); k, v [B, S, K, H] (N a multiple of K: grouped-query
     attention); mask: bool, True = attend, broadcastable to [B, N, T, S], or None -> [B, T, N, H] in v's dtype."""
     return jax.nn.dot_product_attention(q, k, v, mask=mask, scale=1.0, implementation=implementation)
+
+
+def make_attn_mask(input_mask: jax.Array, ar_mask: jax.Array) -> jax.Array:
+    """big_vision prefix-LM mask [B, T, T]: i attends j iff cumsum(ar)[j] <= cumsum(ar)[i], both valid."""
+    ar_mask = jnp.broadcast_to(ar_mask, input_mask.shape)
+    cumsum = jnp.cumsum(ar_mask, axis=1)
+    attn = cumsum[:, None, :] <= cumsum[:, :, None]
+    valid = input_mask[:, None, :] * input_mask[:, :, None]
+    return jnp.logical_and(attn, valid)

@@ -6,11 +6,14 @@ Geometry inputs (per slot depth, intrinsics, cam_to_base; ee_pos) are optional a
 configs; they are raw calibration, never precomputed pointmaps.
 """
 
+import dataclasses
 from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from pointmap_jax.geometry import Pad, resize_with_pad
 
 IMAGE_KEYS = ("base_0_rgb", "left_wrist_0_rgb", "right_wrist_0_rgb")
 
@@ -125,3 +128,32 @@ def observation_from_cameras(
         cam_to_base=extrinsics if has_geometry else None,
         ee_pos=ee_pos,
     )
+
+
+def preprocess_observation(
+    obs: Observation,
+    image_keys: tuple[str, ...],
+    resolution: tuple[int, int] = (224, 224),
+    pad: Pad = "centre",
+    antialias: bool = True,
+) -> Observation:
+    """Checks the image slots, resizes images to `resolution` (openpi's resize_with_pad, 224 x 224 for openpi
+    models; `pad="top_left", antialias=False` for LeRobot's SmolVLA) and fills masks.
+
+    Unknown image keys are an error (openpi silently drops them); a missing slot must be given with mask False.
+    """
+    unknown = sorted(set(obs.images) - set(image_keys))
+    missing = [k for k in image_keys if k not in obs.images]
+    if unknown or missing:
+        raise ValueError(
+            f"Observation images must have exactly the slots {list(image_keys)}; unknown: {unknown}, "
+            f"missing: {missing}. Map camera names to slots in the config; give a missing camera mask False."
+        )
+    images, masks = {}, {}
+    for key in image_keys:
+        img = obs.images[key]
+        if img.shape[-3:-1] != resolution:
+            img = resize_with_pad(img, *resolution, pad, antialias)
+        images[key] = img
+        masks[key] = obs.image_masks.get(key, jnp.ones(img.shape[0], bool))
+    return dataclasses.replace(obs, images=images, image_masks=masks)

@@ -13,12 +13,13 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
-from pointmap_jax.geometry import Pad, resize_with_pad
 from pointmap_jax.models import params as P
-from pointmap_jax.models.attention import check_attention
+from pointmap_jax.models.attention import check_attention, make_attn_mask
+from pointmap_jax.models.base import BaseModel
+from pointmap_jax.models.flow_matching import check_dtype, integrate, noisy_actions
 from pointmap_jax.models.gemma import PALIGEMMA_VOCAB_SIZE, Gemma, GemmaConfig, gemma_variant
 from pointmap_jax.models.geometry_encoders import GeometryConfig, GeometryFusion, make_geometry_encoder
-from pointmap_jax.models.observation import IMAGE_KEYS, Observation
+from pointmap_jax.models.observation import IMAGE_KEYS, Observation, preprocess_observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig, decode_variant
 
 
@@ -50,8 +51,7 @@ class Pi0Config:
             object.__setattr__(self, "max_token_len", 200 if self.pi05 else 48)
         if self.discrete_state_input is None:
             object.__setattr__(self, "discrete_state_input", self.pi05)
-        if self.dtype not in ("bfloat16", "float32"):
-            raise ValueError(f"Pi0Config.dtype must be 'bfloat16' or 'float32', got {self.dtype!r}.")
+        check_dtype("Pi0Config", self.dtype)
         check_attention(self.attention, "Pi0Config.attention")
 
     @property
@@ -100,15 +100,6 @@ class Pi0Config:
         )
 
 
-def make_attn_mask(input_mask: jax.Array, ar_mask: jax.Array) -> jax.Array:
-    """big_vision prefix-LM mask [B, T, T]: i attends j iff cumsum(ar)[j] <= cumsum(ar)[i], both valid."""
-    ar_mask = jnp.broadcast_to(ar_mask, input_mask.shape)
-    cumsum = jnp.cumsum(ar_mask, axis=1)
-    attn = cumsum[:, None, :] <= cumsum[:, :, None]
-    valid = input_mask[:, None, :] * input_mask[:, :, None]
-    return jnp.logical_and(attn, valid)
-
-
 def posemb_sincos(pos: jax.Array, dim: int, min_period: float, max_period: float) -> jax.Array:
     """Sine-cosine embedding [B, dim] of scalars pos [B], openpi's op order (sensitive at 4e-3 periods)."""
     if dim % 2:
@@ -119,36 +110,7 @@ def posemb_sincos(pos: jax.Array, dim: int, min_period: float, max_period: float
     return jnp.concatenate([jnp.sin(angle), jnp.cos(angle)], axis=-1)
 
 
-def preprocess_observation(
-    obs: Observation,
-    image_keys: tuple[str, ...],
-    resolution: tuple[int, int] = (224, 224),
-    pad: Pad = "centre",
-    antialias: bool = True,
-) -> Observation:
-    """Checks the image slots, resizes images to `resolution` (openpi's resize_with_pad, 224 x 224 for openpi
-    models; `pad="top_left", antialias=False` for LeRobot's SmolVLA) and fills masks.
-
-    Unknown image keys are an error (openpi silently drops them); a missing slot must be given with mask False.
-    """
-    unknown = sorted(set(obs.images) - set(image_keys))
-    missing = [k for k in image_keys if k not in obs.images]
-    if unknown or missing:
-        raise ValueError(
-            f"Observation images must have exactly the slots {list(image_keys)}; unknown: {unknown}, "
-            f"missing: {missing}. Map camera names to slots in the config; give a missing camera mask False."
-        )
-    images, masks = {}, {}
-    for key in image_keys:
-        img = obs.images[key]
-        if img.shape[-3:-1] != resolution:
-            img = resize_with_pad(img, *resolution, pad, antialias)
-        images[key] = img
-        masks[key] = obs.image_masks.get(key, jnp.ones(img.shape[0], bool))
-    return dataclasses.replace(obs, images=images, image_masks=masks)
-
-
-class Pi0(GeometryFusion, nnx.Module):
+class Pi0(GeometryFusion, BaseModel):
     """pi0 / pi0.5 with openpi's parameter tree: `PaliGemma/{img,llm}`, `action_in_proj`, `action_out_proj`,
     and `time_mlp_{in,out}` (pi0.5) or `state_proj`, `action_time_mlp_{in,out}` (pi0)."""
 
@@ -278,14 +240,7 @@ class Pi0(GeometryFusion, nnx.Module):
         """Flow-matching loss per element [B, H]. noise [B, H, D] and time [B] may be given explicitly;
         otherwise noise ~ N(0, I) and t ~ Beta(1.5, 1) * 0.999 + 0.001 from rng (openpi's recipe)."""
         obs = preprocess_observation(obs, self.config.image_keys, self.config.image_resolution)
-        geometry_rng, noise_rng, time_rng = jax.random.split(rng, 3)
-        if noise is None:
-            noise = jax.random.normal(noise_rng, actions.shape)
-        if time is None:
-            time = jax.random.beta(time_rng, 1.5, 1, actions.shape[:-2]) * 0.999 + 0.001
-        t = time[..., None, None]
-        x_t = t * noise + (1 - t) * actions
-        u_t = noise - actions
+        geometry_rng, x_t, u_t, time = noisy_actions(rng, actions, noise=noise, time=time)
         v_t = self.velocity(obs, x_t, time, geometry_rng)
         return jnp.mean(jnp.square(v_t - u_t), axis=-1)
 
@@ -305,13 +260,11 @@ class Pi0(GeometryFusion, nnx.Module):
         """Euler integration of the flow from noise (t = 1) to actions (t = 0): [B, H, action_dim]."""
         obs = preprocess_observation(obs, self.config.image_keys, self.config.image_resolution)
         batch = obs.batch_size
-        dt = -1.0 / num_steps
         if noise is None:
             noise = jax.random.normal(rng, (batch, self.config.action_horizon, self.config.action_dim))
         kv_cache, prefix_mask = self.prefill(obs, None if rng is None else jax.random.fold_in(rng, 1))
 
-        def step(carry):
-            x_t, time = carry
+        def velocity(x_t, time):
             suffix_tokens, suffix_mask, suffix_ar, cond = self.embed_suffix(obs, x_t, jnp.broadcast_to(time, batch))
             suffix_attn = make_attn_mask(suffix_mask, suffix_ar)
             prefix_attn = jnp.repeat(prefix_mask[:, None, :], suffix_tokens.shape[1], axis=1)
@@ -320,11 +273,6 @@ class Pi0(GeometryFusion, nnx.Module):
             (_, suffix_out), _ = self.PaliGemma.llm(
                 [None, suffix_tokens], positions, full_mask, adarms_cond=[None, cond], kv_cache=kv_cache
             )
-            v_t = self.action_out_proj(suffix_out[:, -x_t.shape[1] :])
-            return x_t + dt * v_t, time + dt
+            return self.action_out_proj(suffix_out[:, -x_t.shape[1] :])
 
-        def cond(carry):
-            return carry[1] >= -dt / 2
-
-        x_0, _ = jax.lax.while_loop(cond, step, (noise, jnp.float32(1.0)))
-        return x_0
+        return integrate(velocity, noise, num_steps, times="accumulated")  # openpi's float32 time accumulation

@@ -28,10 +28,12 @@ import numpy as np
 from flax import nnx
 
 from pointmap_jax.models import params as P
+from pointmap_jax.models.attention import make_attn_mask
+from pointmap_jax.models.base import BaseModel
+from pointmap_jax.models.flow_matching import check_dtype, integrate, noisy_actions
 from pointmap_jax.models.gemma import apply_rope
 from pointmap_jax.models.geometry_encoders import GeometryConfig, GeometryFusion, make_geometry_encoder
-from pointmap_jax.models.observation import IMAGE_KEYS, Observation
-from pointmap_jax.models.pi0 import make_attn_mask, preprocess_observation
+from pointmap_jax.models.observation import IMAGE_KEYS, Observation, preprocess_observation
 from pointmap_jax.models.siglip import SigLIP, SiglipConfig
 
 F32_MIN = float(np.finfo(np.float32).min)  # LeRobot's masked-logit value
@@ -85,8 +87,7 @@ class SmolVLAConfig:
     geometry: GeometryConfig = GeometryConfig()
 
     def __post_init__(self) -> None:
-        if self.dtype not in ("bfloat16", "float32"):
-            raise ValueError(f"SmolVLAConfig.dtype must be 'bfloat16' or 'float32', got {self.dtype!r}.")
+        check_dtype("SmolVLAConfig", self.dtype)
         if self.expert.depth != self.text.depth:
             raise ValueError(
                 f"SmolVLAConfig: expert.depth {self.expert.depth} != text.depth {self.text.depth}; only one expert "
@@ -195,12 +196,6 @@ def time_embedding(t: jax.Array, dim: int, min_period: float, max_period: float)
     return jnp.concatenate([jnp.sin(angle), jnp.cos(angle)], axis=-1)
 
 
-def euler_times(num_steps: int) -> np.ndarray:
-    """[num_steps] float32 times t_k = 1 - k / num_steps, formed in float64 and rounded once (as LeRobot's Python
-    loop does: accumulating or multiplying in float32 moves t by 1e-7, which the 4 ms periods amplify)."""
-    return np.asarray([1.0 + k * (-1.0 / num_steps) for k in range(num_steps)], np.float32)
-
-
 def _layers(cfg: TextConfig, depth: int, rngs: nnx.Rngs, *, kv_in: int | None = None) -> P.ParamGroup:
     """`depth` stacked Llama decoder layers [depth, in, out] (kv_in: input width of k/v, default cfg.width)."""
     lecun = jax.nn.initializers.lecun_normal()
@@ -219,7 +214,7 @@ def _layers(cfg: TextConfig, depth: int, rngs: nnx.Rngs, *, kv_in: int | None = 
     )
 
 
-class SmolVLA(GeometryFusion, nnx.Module):
+class SmolVLA(GeometryFusion, BaseModel):
     """SmolVLA with the `Pi0` interface: `compute_loss(rng, obs, actions)`, `sample_actions(rng, obs)`, geometry
     towers from `config.geometry` (a copy of the vision tower and its connector, fused into the image tokens)."""
 
@@ -416,15 +411,9 @@ class SmolVLA(GeometryFusion, nnx.Module):
         else noise ~ N(0, I) and t ~ Beta(1.5, 1) * 0.999 + 0.001."""
         obs = preprocess_observation(obs, self.config.image_keys, self.config.image_resolution, "top_left", False)
         actions = self._actions(actions)
-        geometry_rng, noise_rng, time_rng = jax.random.split(rng, 3)
-        if noise is None:
-            noise = jax.random.normal(noise_rng, actions.shape)
-        if time is None:
-            time = jax.random.beta(time_rng, 1.5, 1.0, actions.shape[:1]) * 0.999 + 0.001
-        t = time[:, None, None]
-        x_t = t * noise + (1 - t) * actions
+        geometry_rng, x_t, u_t, time = noisy_actions(rng, actions, noise=noise, time=time)
         v_t = self.joint_forward(obs, x_t, time, geometry_rng)["v_t"]
-        return jnp.square((noise - actions) - v_t)
+        return jnp.square(u_t - v_t)
 
     def compute_loss(self, rng: jax.Array, obs: Observation, actions: jax.Array, *, noise=None, time=None):
         """Loss per step [B, H]: the mean over the real action dims (`loss_action_dim`, LeRobot's truncation)."""
@@ -461,11 +450,9 @@ class SmolVLA(GeometryFusion, nnx.Module):
         if noise is None:
             noise = jax.random.normal(rng, (obs.batch_size, c.chunk_size, c.max_action_dim))
         kv_cache, prefix_mask = self.prefill(obs, None if rng is None else jax.random.fold_in(rng, 1))
-        dt = -1.0 / num_steps
-        times = jnp.asarray(euler_times(num_steps))
 
-        def step(k, x_t):
-            time = jnp.broadcast_to(times[k], (obs.batch_size,))
-            return x_t + dt * self.denoise_step(kv_cache, prefix_mask, x_t, time)
+        def velocity(x_t, time):
+            return self.denoise_step(kv_cache, prefix_mask, x_t, jnp.broadcast_to(time, (obs.batch_size,)))
 
-        return jax.lax.fori_loop(0, num_steps, step, noise.astype(jnp.float32))
+        # LeRobot's times, each formed in float64 and rounded once
+        return integrate(velocity, noise.astype(jnp.float32), num_steps, times="exact")

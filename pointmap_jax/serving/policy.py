@@ -31,7 +31,6 @@ from pointmap_jax.geometry import validate_calibration
 from pointmap_jax.models import openpi_io, policies
 from pointmap_jax.models.geometry_encoders import GeometryConfig
 from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0
 from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
 from pointmap_jax.training.checkpoints import read_assets
 
@@ -113,27 +112,15 @@ class Policy:
         assets = read_assets(checkpoint)
         params = openpi_io.load_openpi_params(checkpoint)
         model_assets = assets["model"]
-        if model_assets.get("kind", "pi0") == "smolvla":
-            if attention:
-                raise ValueError(f"attention={attention!r} selects pi0's attention kernel; {checkpoint} is SmolVLA.")
-            config = policies.smolvla_config_from_dict(
-                model_assets["smolvla"], geometry=_geometry_from_assets(assets["geometry"]),
-                **({"dtype": dtype} if dtype else {}),
-            )  # fmt: skip
-            model = nnx.eval_shape(lambda: policies.make_model(config, rngs=nnx.Rngs(0)))
-            openpi_io.load_into_model(model, params)
-            return cls(model, assets, **kwargs)
-        config = openpi_io.infer_config(
-            params,
-            action_horizon=model_assets["action_horizon"],
-            max_token_len=model_assets["max_token_len"],
-            discrete_state_input=model_assets["discrete_state_input"],
-            image_keys=tuple(model_assets["image_keys"]),
-            geometry=_geometry_from_assets(assets["geometry"]),
-            **({"dtype": dtype} if dtype else {}),
-            **({"attention": attention} if attention else {}),
-        )
-        model = nnx.eval_shape(lambda: Pi0(config, rngs=nnx.Rngs(0)))
+        family = policies.assets_family(model_assets)
+        overrides = {"dtype": dtype, "attention": attention}
+        unsupported = [k for k, v in overrides.items() if v and k not in family.overrides]
+        if unsupported:
+            raise ValueError(f"{unsupported} cannot be overridden for {checkpoint}: a {family.name} checkpoint "
+                             f"takes {list(family.overrides)}.")  # fmt: skip
+        config = family.config_from_assets(params, model_assets, _geometry_from_assets(assets["geometry"]),
+                                           {k: v for k, v in overrides.items() if v})  # fmt: skip
+        model = nnx.eval_shape(lambda: family.model_type(config, rngs=nnx.Rngs(0)))
         openpi_io.load_into_model(model, params)
         return cls(model, assets, **kwargs)
 

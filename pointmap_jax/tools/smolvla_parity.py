@@ -18,11 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from pointmap_jax.models import params as P
+from pointmap_jax.models.attention import make_attn_mask
+from pointmap_jax.models.flow_matching import euler_times
 from pointmap_jax.models.lerobot_io import IMAGE_PREFIX, load_lerobot_smolvla
-from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import make_attn_mask, preprocess_observation
+from pointmap_jax.models.observation import Observation, preprocess_observation
 from pointmap_jax.models.siglip import pixel_shuffle, siglip_embed, siglip_encode, siglip_head
-from pointmap_jax.models.smolvla import SmolVLA, euler_times, time_embedding
+from pointmap_jax.models.smolvla import SmolVLA, time_embedding
 
 OUTPUT_KEYS = (  # per camera: also vision.embeddings / vision.last_hidden_state / connector.* / prefix.image_embs
     "prefix.embs", "prefix.lang_embs", "prefix.state_emb", "prefix.pad_masks", "prefix.att_masks",

@@ -33,13 +33,12 @@ def build_assets(config: TrainConfig, stats: dict[str, NormStats], weights: dict
         "geometry": config.model.geometry.assets(),
         "camera_slots": [list(x) for x in config.data.camera_slots],
         "model": {
-            "kind": policies.kind(config.model),
+            "kind": policies.family(config.model).name,
             "action_horizon": config.model.action_horizon,
             "max_token_len": config.model.max_token_len,
             "discrete_state_input": config.model.discrete_state_input,
             "image_keys": list(config.model.image_keys),
-            # pi0's dimensions are all in its parameter shapes; SmolVLA's heads and layer pattern are not
-            **({"smolvla": dataclasses.asdict(config.model)} if policies.kind(config.model) == "smolvla" else {}),
+            **policies.family(config.model).config_assets(config.model),
         },
         "data": {
             "image_size": config.data.image_size,

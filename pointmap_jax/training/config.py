@@ -145,18 +145,17 @@ class TrainConfig:
         geometry_root = self.model.geometry.tower_name
         if self.freeze == "none":
             return lambda path: True
-        if self.freeze == "lora":
-            if policies.kind(self.model) == "smolvla":
-                raise ValueError("freeze='lora' is openpi's LoRA rule for pi0 / pi0.5; SmolVLA uses 'vlm'.")
-            frozen = self.model.freeze_filter()
+        family = policies.family(self.model)
+        if self.freeze in ("lora", "vlm"):  # the families' own rules: openpi's LoRA rule, SmolVLA's expert-only
+            if self.freeze not in family.freeze_rules:
+                owner = next(f for f in policies.FAMILIES.values() if self.freeze in f.freeze_rules)
+                raise ValueError(f"freeze={self.freeze!r} is the {owner.model_type.__name__} family's rule; a "
+                                 f"{family.model_type.__name__} model takes {sorted(family.freeze_rules)} (or none, "
+                                 "rgb_tower, new_subtrees).")  # fmt: skip
+            frozen = family.freeze_rules[self.freeze](self.model)
             return lambda path: not frozen(path)
-        if self.freeze == "vlm":
-            if policies.kind(self.model) != "smolvla":
-                raise ValueError("freeze='vlm' is SmolVLA's expert-only fine-tuning; pi0 models use 'lora'.")
-            return lambda path: not path.startswith(("vision/", "vlm/"))
         if self.freeze == "rgb_tower":
-            rgb = "vision/" if policies.kind(self.model) == "smolvla" else "PaliGemma/img/"
-            return lambda path: not path.startswith(rgb)
+            return lambda path: not path.startswith(family.rgb_tower)
         if geometry_root is None:
             raise ValueError("freeze='new_subtrees' needs a geometry tower (model.geometry.kind != 'none').")
         return lambda path: path.startswith(geometry_root + "/")

@@ -18,9 +18,8 @@ from pointmap_jax.data.dataset import DemoDataset
 from pointmap_jax.data.loader import Loader
 from pointmap_jax.data.stats import dataset_stats
 from pointmap_jax.data.synthetic import SyntheticKitchen
-from pointmap_jax.models import flops, policies
+from pointmap_jax.models import policies
 from pointmap_jax.models.observation import Observation
-from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.tokenizer import PaligemmaTokenizer, WordHashTokenizer
 from pointmap_jax.training import sharding, tracking
 from pointmap_jax.training.checkpoints import Checkpointer, build_assets, prepare_run_dir
@@ -233,9 +232,9 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         )  # fmt: skip
         rng = jax.random.key(config.seed)
         schedule = config.schedule.create()
-        # analytic FLOPs (MFU) are counted for pi0 / pi0.5; SmolVLA runs log step times and throughput only
-        pi0 = isinstance(config.model, Pi0Config)
-        step_flops = flops.train_step_flops(config.model, config.batch_size) if pi0 else None
+        # analytic FLOPs (MFU) where the family counts them (pi0 / pi0.5); otherwise step times and throughput only
+        count_flops = policies.family(config.model).train_step_flops
+        step_flops = count_flops(config.model, config.batch_size) if count_flops else None
         assets = build_assets(config, stats, weight_summary)
         metrics_path = run_dir / "metrics.jsonl"
         records: list[dict] = []

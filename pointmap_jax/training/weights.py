@@ -17,10 +17,10 @@ def load_initial_weights(model: policies.Model, cfg: WeightsConfig) -> dict[str,
     else:
         if cfg.path is None:
             raise ValueError(f"weights.kind={cfg.kind!r} needs weights.path.")
-        family = policies.kind(model.config)
-        if (cfg.kind == "lerobot") != (family == "smolvla"):
-            raise ValueError(f"weights.kind={cfg.kind!r} cannot initialise a {family} model; SmolVLA loads "
-                             "'lerobot' checkpoints, pi0 / pi0.5 'openpi' or 'paligemma' ones.")  # fmt: skip
+        family = policies.family(model.config)
+        if cfg.kind not in family.weights_kinds:
+            raise ValueError(f"weights.kind={cfg.kind!r} cannot initialise a {family.name} model; it loads "
+                             f"{list(family.weights_kinds)} checkpoints.")  # fmt: skip
         if cfg.kind == "openpi":
             params = openpi_io.load_openpi_params(cfg.path)
             allow = model.config.geometry.new_params_regex()

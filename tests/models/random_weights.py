@@ -26,7 +26,7 @@ def random_params(abstract, seed: int, scale: float = 0.05):
 
 def random_model(config: policies.ModelConfig, seed: int = 0) -> policies.Model:
     """A model of `config` (pi0 / pi0.5 or SmolVLA) with `random_params` weights."""
-    cls = policies.SmolVLA if policies.kind(config) == "smolvla" else policies.Pi0
+    cls = policies.family(config).model_type
     graphdef, abstract = nnx.split(jax.eval_shape(lambda: cls(config, rngs=nnx.Rngs(0))), nnx.Param)
     return nnx.merge(graphdef, random_params(abstract, seed))
 

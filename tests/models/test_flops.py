@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import pytest
 
 from pointmap_jax.models import flops
+from pointmap_jax.models.attention import make_attn_mask
 from pointmap_jax.models.gemma import GemmaConfig
 from pointmap_jax.models.observation import IMAGE_KEYS, Observation
-from pointmap_jax.models.pi0 import Pi0Config, make_attn_mask
+from pointmap_jax.models.pi0 import Pi0Config
 from pointmap_jax.models.siglip import SiglipConfig
 from tests.models.random_weights import random_model
 
