@@ -12,6 +12,8 @@ Numerics follow LeRobot 0.6.1 (docs/models.md, "SmolVLA's layout"):
   VLM's post-RoPE keys and values of that layer;
 - Llama RMSNorm `w * x / rms(x)` (eps 1e-5) and SwiGLU MLPs; attention logits and softmax in float32 with
   masked logits at float32's minimum;
+- the layers run as a `lax.scan` over groups of self_attn_every_n_layers (one self-attention layer, then the
+  cross-attention ones), rematerialised with `remat_policy`, as Gemma's and SigLIP's layers are;
 - time: t = 1 is noise, t = 0 data; x_t = t noise + (1 - t) actions, target noise - actions; sampling takes
   Euler steps of dt = -1/num_steps from t = 1 over a prefix KV cache.
 
@@ -97,6 +99,10 @@ class SmolVLAConfig:
             raise ValueError("SmolVLAConfig: the expert must share the VLM's head_dim and num_kv_heads.")
         if self.self_attn_every_n_layers < 1:
             raise ValueError("SmolVLAConfig.self_attn_every_n_layers must be >= 1 (1: every layer self-attention).")
+        if self.text.depth % self.self_attn_every_n_layers:
+            n = self.self_attn_every_n_layers
+            raise ValueError(f"SmolVLAConfig: text.depth {self.text.depth} must be a multiple of "
+                             f"self_attn_every_n_layers {n} (one scanned group of layers).")  # fmt: skip
         if self.loss_action_dim is not None and not 0 < self.loss_action_dim <= self.max_action_dim:
             raise ValueError(f"SmolVLAConfig.loss_action_dim must be in 1..{self.max_action_dim}.")
 
@@ -327,26 +333,20 @@ class SmolVLA(GeometryFusion, BaseModel):
         pos_p, pos_s = positions[:, : positions.shape[1] - (suffix.shape[1] if suffix is not None else 0)], None
         if suffix is not None:
             pos_s = positions[:, -suffix.shape[1] :]
-        keys, values, trace_p, trace_s = [], [], [], []
         hd, kvh = c.text.head_dim, c.text.num_kv_heads
-        for i in range(c.text.depth):
-            cross = i in c.cross_layers
-            el = jax.tree.map(lambda x, i=i, cross=cross: x[(c.cross_layers if cross else c.self_layers).index(i)],
-                              exp["cross_layers" if cross else "self_layers"])  # fmt: skip
+
+        def layer(prefix, suffix, vl, el, cross, cache):
+            """One VLM layer and its expert layer (`cross`: cross-attention, else joint self-attention); `cache`:
+            the layer's cached (keys, values) when there is no prefix. -> (prefix, suffix, (k, v) or None)."""
             if prefix is not None:
-                trace_p.append(prefix)
-                vl = jax.tree.map(lambda x, i=i: x[i], vlm)
                 h = rms_norm(prefix, vl["input_layernorm"], c.text.rms_eps)
                 q_p = apply_rope(_heads(_dot(h, vl["q_proj"]), c.text.num_heads, hd), pos_p)
                 k_p = apply_rope(_heads(_dot(h, vl["k_proj"]), kvh, hd), pos_p)
                 v_p = _heads(_dot(h, vl["v_proj"]), kvh, hd)
-                keys.append(k_p)
-                values.append(v_p)
             else:
-                k_p, v_p = kv_cache[0][i], kv_cache[1][i]
+                k_p, v_p = cache
             att_p = att_s = None
             if suffix is not None:
-                trace_s.append(suffix)
                 h_s = rms_norm(suffix, el["input_layernorm"], c.expert.rms_eps)
                 q_s = _heads(_dot(h_s, el["q_proj"]), c.expert.num_heads, hd)
                 if cross:
@@ -375,15 +375,45 @@ class SmolVLA(GeometryFusion, BaseModel):
             if suffix is not None:
                 suffix = suffix + _dot(att_s.astype(suffix.dtype), el["o_proj"])
                 suffix = suffix + _mlp(rms_norm(suffix, el["post_attention_layernorm"], c.expert.rms_eps), el)
+            return prefix, suffix, ((k_p, v_p) if prefix is not None else None)
+
+        # The layers repeat in groups of n = self_attn_every_n_layers: one joint self-attention layer, then n - 1
+        # cross-attention ones. One group is the scanned (and, with remat_policy, rematerialised) body.
+        n = c.self_attn_every_n_layers
+        groups = c.text.depth // n
+        group = lambda tree, k: jax.tree.map(lambda x: x.reshape(groups, k, *x.shape[1:]), tree)
+        xs = {"vlm": group(vlm, n), "self": exp["self_layers"]}
+        if n > 1:
+            xs["cross"] = group(exp["cross_layers"], n - 1)
+        if kv_cache is not None:
+            xs["cache"] = group(kv_cache, n)
+
+        def body(carry, inputs):
+            (prefix, suffix), xs = carry, inputs[0]
+            caches, traces = [], []
+            for j in range(n):
+                traces.append((prefix, suffix))
+                vl = jax.tree.map(lambda x, j=j: x[j], xs["vlm"])
+                el = xs["self"] if j == 0 else jax.tree.map(lambda x, j=j: x[j - 1], xs["cross"])
+                cache = None if kv_cache is None else jax.tree.map(lambda x, j=j: x[j], xs["cache"])
+                prefix, suffix, kv = layer(prefix, suffix, vl, el, j > 0, cache)
+                caches.append(kv)
+            stack = lambda items: jax.tree.map(lambda *x: jnp.stack(x), *items)
+            out = {"traces": stack(traces) if layer_inputs else None, "cache": stack(caches)}
+            return (prefix, suffix), out
+
+        has_prefix = prefix is not None
+        (prefix, suffix), ys = P.scan_layers(body, (prefix, suffix), xs, policy_name=c.remat_policy)
+        flat = lambda tree: jax.tree.map(lambda x: x.reshape(c.text.depth, *x.shape[2:]), tree)
         out = {
             "prefix": None if prefix is None else rms_norm(prefix, P.param_value(self.vlm.norm), c.text.rms_eps),
             "suffix": None if suffix is None else rms_norm(suffix, exp["norm"], c.expert.rms_eps),
         }
-        if keys:
-            out["kv_cache"] = (jnp.stack(keys), jnp.stack(values))
+        if has_prefix:
+            out["kv_cache"] = flat(ys["cache"])
         if layer_inputs:
-            out["prefix_layer_inputs"] = jnp.stack(trace_p) if trace_p else None
-            out["suffix_layer_inputs"] = jnp.stack(trace_s) if trace_s else None
+            trace_p, trace_s = flat(ys["traces"]) if ys["traces"] is not None else (None, None)
+            out["prefix_layer_inputs"], out["suffix_layer_inputs"] = trace_p, trace_s
         return out
 
     # -- training ----------------------------------------------------------------------------------------------
