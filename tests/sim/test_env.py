@@ -223,6 +223,24 @@ def test_unknown_task_jitter_and_style_are_named():
         make_env("OpenDrawer", style="new")
 
 
+def test_handles_are_the_models_ids_by_name(objects_env):
+    """The typed handles against MuJoCo's own name lookup, and a table's unknown name named with what it holds."""
+    h, m = objects_env.handles, objects_env.mj_model
+    joint = lambda name: int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)])
+    site = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+    assert h.drawer_qpos == joint("drawer_slide") and h.drawer_handle == site("drawer_handle_site")
+    assert (h.double_door_l.qpos, h.double_door_l.sign) == (joint("double_cabinet_door_l_hinge"), -1.0)
+    assert [k.qpos for k in h.knobs] == [joint(f"knob_{loc}_joint") for loc in fx.KNOBS]
+    assert [k.burner_place for k in h.knobs] == [site(f"burner_{loc}_place") for loc in fx.KNOBS]
+    assert h.buttons.coffee_start == mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "coffee_start_button")
+    assert h.free_bodies["mug"].body == mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "mug")
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    np.testing.assert_allclose(h.site_rest[h.coffee_receptacle], data.site_xpos[site("coffee_receptacle")], atol=1e-6)
+    with pytest.raises(KeyError, match=r"no support geom 'counter_middle' in this kitchen; it has .*'counter_left'"):
+        h.supports["counter_middle"]
+
+
 # -- the objects kitchen: pick-and-place and mug tasks ----------------------------------------------------------
 OBJECT_TASKS = sorted(t for t in TASKS if TASKS[t].family == "kitchen_objects")
 
