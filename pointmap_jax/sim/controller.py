@@ -3,10 +3,13 @@
 Action (7-D, [-1, 1], the project's convention): delta EE position (x pos_scale m) and delta EE rotation as
 axis-angle (x rot_scale rad), both in the robot base frame and relative to the EE pose achieved at the start
 of the control step, plus the gripper command (-1 open, +1 close). The step's EE target is solved by a few
-damped-least-squares IK iterations on the kinematics; the arm's position targets move from the joint angles at
-the start of the step to that solution along a smoothstep profile over the first `ramp_fraction` of the physics
-substeps, then hold. (A step change of the targets of the stiff joint servos jerks the hand at hundreds of
-m/s^2 for one substep: enough to shake a grasped object out of the fingers.)
+damped-least-squares IK iterations on the kinematics, with a posture term in the task's null space that pulls
+the arm towards its reset pose (as robosuite's OSC does): the Panda has one joint more than the 6-D task, and
+without it the redundant shoulder-elbow rotation (joints 1 and 3 turning against each other) drifts freely
+during long reaches until both sit at their limits, where the IK can no longer follow the target. The arm's
+position targets move from the joint angles at the start of the step to that solution along a smoothstep profile
+over the first `ramp_fraction` of the physics substeps, then hold. (A step change of the targets of the stiff joint
+servos jerks the hand at hundreds of m/s^2 for one substep: enough to shake a grasped object out of the fingers.)
 Pure JAX: jit/vmap over environments.
 """
 
@@ -18,6 +21,9 @@ from mujoco import mjx
 
 from pointmap_jax.geometry import axis_angle_to_mat, mat_to_axis_angle
 
+# RoboCasa's PandaOmron arm reset pose (rad): the env's reset and the IK's posture.
+RESET_QPOS = (-0.0161, -1.0345, -0.0240, -2.2755, 0.0393, 1.5164, 0.6962)
+
 
 @dataclasses.dataclass(frozen=True)
 class ControllerConfig:
@@ -28,6 +34,8 @@ class ControllerConfig:
     ik_iterations: int = 8
     max_joint_step: float = 0.2  # rad per IK iteration (keeps far targets stable)
     ramp_fraction: float = 0.6  # of the control period over which the joint targets move to the IK solution
+    posture_qpos: tuple[float, ...] = RESET_QPOS  # rad: the null-space posture term pulls towards it
+    posture_gain: float = 0.05  # fraction of the posture error removed per IK iteration, in the null space; 0: off
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,9 +100,11 @@ def solve_ik(
     model: mjx.Model, data: mjx.Data, arm: ArmIndices, target_pos, target_rot, cfg: ControllerConfig
 ) -> jax.Array:
     """Arm joint angles [7] reaching the base-frame EE target: `ik_iterations` damped-least-squares steps
-    dq = J^T (J J^T + damping^2 I)^-1 e on the kinematics alone, clipped to the joint limits."""
+    dq = J+ e + (I - J+ J) posture_gain (posture_qpos - q), J+ = J^T (J J^T + damping^2 I)^-1, on the kinematics
+    alone, clipped to the joint limits."""
     qpos_idx = jnp.asarray(arm.qpos)
     lo, hi = (jnp.asarray(x) for x in zip(*arm.joint_ranges, strict=True))
+    posture = jnp.asarray(cfg.posture_qpos, jnp.float32)
     base_rot = data.xmat[arm.base_body].reshape(3, 3)
     to_base = jnp.zeros((6, 6)).at[:3, :3].set(base_rot.T).at[3:, 3:].set(base_rot.T)
 
@@ -103,7 +113,8 @@ def solve_ik(
         pos, rot = ee_pose_in_base(d, arm)
         err = jnp.concatenate([target_pos - pos, mat_to_axis_angle(target_rot @ rot.T)])
         jac = to_base @ _arm_jacobian(d, arm)
-        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + cfg.damping**2 * jnp.eye(6), err)
+        pinv = jac.T @ jnp.linalg.solve(jac @ jac.T + cfg.damping**2 * jnp.eye(6), jnp.eye(6))
+        dq = pinv @ err + (jnp.eye(7) - pinv @ jac) @ (cfg.posture_gain * (posture - q))
         return jnp.clip(q + jnp.clip(dq, -cfg.max_joint_step, cfg.max_joint_step), lo, hi), None
 
     q, _ = jax.lax.scan(iteration, data.qpos[qpos_idx], None, length=cfg.ik_iterations)

@@ -26,7 +26,7 @@ from mujoco import mjx
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import layouts as kitchen_layouts
-from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
+from pointmap_jax.sim.controller import RESET_QPOS, ArmIndices, ControllerConfig, control_step, ee_pose_in_base
 from pointmap_jax.sim.handles import Handles, resolve_handles
 from pointmap_jax.sim.kitchen import (
     SEEN_PALETTES,
@@ -41,7 +41,7 @@ from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks.placement import target_geom
 
 # RoboCasa's PandaOmron arm reset (rad), with robosuite's N(0, 0.02) init noise per joint.
-INIT_QPOS = (-0.0161, -1.0345, -0.0240, -2.2755, 0.0393, 1.5164, 0.6962)
+INIT_QPOS = RESET_QPOS
 INIT_NOISE = 0.02
 STYLES = {"seen": SEEN_PALETTES, "unseen": UNSEEN_PALETTES}
 # RoboCasa365's base spawn deviation, uniform +-(0.15 m along the counter, 0.05 m towards / away from it) around
@@ -99,6 +99,9 @@ class KitchenEnv:
     handles: Handles
     palettes: np.ndarray  # [n_palettes, ngeom, 4]
     anchors: np.ndarray  # [n_layouts, n_tasks, max_variants, 3] arm-mount world position per (layout, task, variant)
+    # [n_layouts, n_tasks, max_variants] m: how far the spawn deviation may move the mount along the counter there
+    # (`KitchenLayout.along_reach`: inf but where the fixed-base arm would lose the task's fixture)
+    along_reach: np.ndarray
     contact_dims: np.ndarray  # [ncon] int32 condim of each MJX contact slot (grouped by condim, as MJX orders them)
     render_options: tuple = ()  # (name, value) keyword pairs for `renderer.render` (tiling, culling)
     layouts: str = "fixed"  # which layouts episodes draw from: "fixed", "seen" or "unseen" (`sim.layouts`)
@@ -209,6 +212,7 @@ class KitchenEnv:
         along, towards = self.spawn_deviation_m
         if along or towards:
             u = jax.random.uniform(jax.random.fold_in(key, 102), (2,), minval=-1.0, maxval=1.0)
+            along = jnp.minimum(along, jnp.asarray(self.along_reach)[layout, task, variant])
             mount_pos = mount_pos + jnp.stack([towards * u[0], along * u[1], 0.0])
         state = EnvState(
             data=None, task=task, variant=variant, flags=flags, steps=jnp.zeros((), jnp.int32),
@@ -381,7 +385,8 @@ def make_env(
     with `cull` a few edge pixels' shading can differ by rounding. `layouts`: "fixed" (the default layout, or
     `layout`), or RoboCasa-like varied layouts (`sim.layouts`), "seen" for training or the held-out "unseen";
     `spawn_deviation_m`: (along the counter, towards it) half-ranges of a uniform offset of the robot from its
-    anchor per episode (RoboCasa365's: `ROBOCASA365_SPAWN_DEVIATION_M`)."""
+    anchor per episode (RoboCasa365's: `ROBOCASA365_SPAWN_DEVIATION_M`), the along range narrowed where the arm
+    would lose the task's fixture (`KitchenLayout.along_reach`)."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -410,11 +415,13 @@ def make_env(
     model = models[0]
     width = max(len(TASKS[t].instructions) for t in names)
     anchors = np.zeros((len(specs), len(names), width, 3), np.float32)
+    along_reach = np.zeros((len(specs), len(names), width), np.float32)
     for k, layout_spec in enumerate(specs):
         for i, name in enumerate(names):
             for v in range(width):
                 fixture = TASKS[name].anchor(min(v, len(TASKS[name].instructions) - 1))
                 anchors[k, i, v] = (*layout_spec.layout.anchor(fixture), rig.MOUNT_HEIGHT_M)
+                along_reach[k, i, v] = layout_spec.layout.along_reach(fixture)
     layout_leaves, layout_handles = (), {}
     if len(specs) > 1:
         layout_leaves = _layout_leaves(models)
@@ -430,7 +437,7 @@ def make_env(
         mjx_model=mjx.put_model(model), arm=ArmIndices.from_model(model), controller=controller,
         scene=RenderScene.from_model(model), handles=resolve_handles(model, spec, instances),
         palettes=palette_rgba(model, spec),
-        anchors=anchors, render_options=tuple(sorted((render_options or {}).items())),
+        anchors=anchors, along_reach=along_reach, render_options=tuple(sorted((render_options or {}).items())),
         contact_dims=np.asarray(mjx.make_data(model)._impl.contact.dim, np.int32),
         layouts=layouts, layout_specs=tuple(specs), layout_draw=draw, layout_leaves=layout_leaves,
         layout_handles=layout_handles, spawn_deviation_m=deviation,

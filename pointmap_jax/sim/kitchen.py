@@ -23,6 +23,7 @@ a colour; the last two are held out (`UNSEEN_PALETTES`) for unseen-style evaluat
 """
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -36,6 +37,9 @@ COUNTER_TOP_M = fx.COUNTER_TOP_M
 STAND_OFF_M = 0.20
 DRAWER_STAND_OFF_M = 0.30
 DRAWER_SIDE_GAP_M = 0.30
+# The farthest a double-door cabinet's hinge may be from the arm mount along the counter for the expert to close
+# that door from its outer side (measured: closed at 0.55-0.60 m, never at 0.59-0.63 m, hinge height 1.39 m).
+ARM_DOOR_REACH_M = 0.575
 FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
 # MJX's `max_contact_points` per kitchen (fixtures only / with objects): each condim group of contacts keeps its N
 # most penetrating. A contact that does not penetrate (distance >= its margin, 0 here) gets an all-zero constraint
@@ -95,6 +99,16 @@ class KitchenLayout:
         if fixture not in ys:
             raise ValueError(f"unknown anchor fixture {fixture!r}; known: drawer, {', '.join(ys)}")
         return (-STAND_OFF_M, ys[fixture])
+
+    def along_reach(self, fixture: str) -> float:
+        """How far (m) the arm mount may stand off its anchor along the counter with the task at `fixture` still
+        within the fixed-base arm's reach; inf where the spawn deviation never puts it out of reach. Only the
+        double-door cabinet is bounded: both doors are closed from their outer sides, and with a door's hinge more
+        than ARM_DOOR_REACH_M from the mount, the hand cannot reach round the open door at its height (RoboCasa's
+        mobile base could drive over; this arm stands still)."""
+        if fixture == "double_cabinet":
+            return max(0.0, ARM_DOOR_REACH_M - self.double_cabinet_width / 2)
+        return math.inf
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim.handles import Door, Handles
 from pointmap_jax.sim.tasks import Task, hinge_openness, no_flags, register
-from pointmap_jax.sim.tasks.waypoints import CLOSE, OPEN, v, waypoints
+from pointmap_jax.sim.tasks.waypoints import CLOSE, OPEN, v, waypoints, wrap_half_turn
 
 
 def single_doors(h: Handles) -> tuple[Door, Door]:
@@ -75,20 +75,26 @@ def _door_point(hinge_xy, radius, sign, angle, outward):
 
 def _push_closed(hinge_xy, door_width, sign, bottom_z):
     """Close an open door from its outside: pass under the door's bottom edge to its outer side, rise, then sweep
-    around the hinge back to the closed plane, pushing the outer face."""
+    around the hinge back to the closed plane, pushing the outer face. The hand turns with the door, its closing
+    axis (the palm's long side) along the door: across it, the palm reached under the door's bottom edge from the
+    outer side and caught it on the way up."""
     radius, push_z, under_z = 0.6 * door_width, bottom_z + 0.06, bottom_z - 0.09
     deg = jnp.deg2rad
+
+    def along_door(a):
+        return wrap_half_turn(sign * deg(a))
+
     inner = _door_point(hinge_xy, radius, sign, deg(95.0), -0.10)
     outer = _door_point(hinge_xy, radius, sign, deg(95.0), 0.06)
     points = [
-        (jnp.concatenate([inner, v(under_z)]), CLOSE, 0.0, 0.02, 60),
-        (jnp.concatenate([outer, v(under_z)]), CLOSE, 0.0, 0.015, 40),
-        (jnp.concatenate([outer, v(push_z)]), CLOSE, 0.0, 0.015, 30),
+        (jnp.concatenate([inner, v(under_z)]), CLOSE, along_door(95.0), 0.02, 60),
+        (jnp.concatenate([outer, v(under_z)]), CLOSE, along_door(95.0), 0.015, 40),
+        (jnp.concatenate([outer, v(push_z)]), CLOSE, along_door(95.0), 0.015, 30),
     ]
-    for a in (80.0, 60.0, 40.0, 20.0, 8.0, 2.0):  # 2 deg: pushing a shut door jammed the wrist
+    for a in (80.0, 60.0, 40.0, 20.0, 8.0, 0.0):  # to the closed plane: at 2 deg some doors stayed 5-6 deg open
         xy = _door_point(hinge_xy, radius, sign, deg(a), 0.025)
-        points.append((jnp.concatenate([xy, v(push_z)]), CLOSE, 0.0, 0.015, 40, 0.5))
-    points.append((points[-1][0] + v(-0.20, 0, 0), CLOSE, 0.0, 0.02, 40))
+        points.append((jnp.concatenate([xy, v(push_z)]), CLOSE, along_door(a), 0.015, 40, 0.5))
+    points.append((points[-1][0] + v(-0.20, 0, 0), CLOSE, along_door(0.0), 0.02, 40))
     return waypoints(*points)
 
 
