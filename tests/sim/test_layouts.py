@@ -11,7 +11,7 @@ import pytest
 from mujoco import mjx
 
 from pointmap_jax.sim import fixtures as fx
-from pointmap_jax.sim import layouts, make_env, rerender
+from pointmap_jax.sim import kitchen, layouts, make_env, rerender
 from pointmap_jax.sim.env import ROBOCASA365_SPAWN_DEVIATION_M
 from pointmap_jax.sim.rerender import render_episode, scene_env
 from tests.sim.mujoco_reference import depth_and_geom_ids
@@ -86,6 +86,25 @@ def test_spawn_deviation_stays_in_range_around_the_anchor(env, states):
     assert fixed.spawn_deviation_m == (0.0, 0.0) and fixed.layout_set == "fixed" and len(fixed.layout_specs) == 1
     with pytest.raises(ValueError, match="spawn_deviation_m"):
         make_env("CloseDrawer", spawn_deviation_m=(-0.1, 0.0))
+
+
+def test_spawn_deviation_keeps_the_double_cabinets_hinges_within_the_arms_reach():
+    """Along the counter the deviation is RoboCasa365's, except for the double-door cabinet: both its hinges stay
+    within ARM_DOOR_REACH_M of the mount (the expert closes each door from its outer side)."""
+    doors = make_env(
+        "CloseDoubleDoor", image_size=SIZE, layouts="seen", spawn_deviation_m=ROBOCASA365_SPAWN_DEVIATION_M
+    )
+    keys = jax.random.split(jax.random.key(3), 32)
+    states = jax.jit(jax.vmap(doors.reset))(keys, jnp.zeros(32, jnp.int32))
+    mount_y = np.asarray(states.mount_pos)[:, 1]
+    specs = [doors.layout_specs[int(k)].layout for k in np.asarray(states.layout)]
+    centre = np.asarray([lay.double_cabinet_y for lay in specs])
+    half = np.asarray([lay.double_cabinet_width / 2 for lay in specs])
+    far_hinge = np.maximum(np.abs(centre - half - mount_y), np.abs(centre + half - mount_y))
+    assert np.all(far_hinge <= kitchen.ARM_DOOR_REACH_M + 1e-5), far_hinge.max()
+    along = np.abs(mount_y - centre)
+    assert np.all(along <= ROBOCASA365_SPAWN_DEVIATION_M[0] + 1e-6) and along.max() > 0.02  # bounded, still varies
+    assert kitchen.KitchenLayout().along_reach("sink") == np.inf  # elsewhere RoboCasa365's range applies
 
 
 def test_a_varied_layout_renders_as_mujoco_and_re_renders_from_its_record(env, states, monkeypatch):

@@ -11,7 +11,14 @@ from mujoco import mjx
 
 from pointmap_jax import geometry as geo
 from pointmap_jax.sim import panda
-from pointmap_jax.sim.controller import ArmIndices, ControllerConfig, control_step, ee_pose_in_base
+from pointmap_jax.sim.controller import (
+    RESET_QPOS,
+    ArmIndices,
+    ControllerConfig,
+    control_step,
+    ee_pose_in_base,
+    solve_ik,
+)
 
 
 def _dh_fk(q: np.ndarray) -> np.ndarray:
@@ -76,3 +83,39 @@ def test_controller_tracks_in_range_deltas_within_5mm(model):
         assert pos_err < 5e-3, (a, pos_err)
         assert rot_err < np.deg2rad(2.0), (a, np.rad2deg(rot_err))
     assert np.isfinite(np.asarray(dx.qpos)).all()
+
+
+def test_posture_term_untwists_the_redundant_joints_in_place(model):
+    """Joints 1 and 3 turned against each other (a twist the 6-D task barely sees) are pulled back towards the
+    reset pose by the null-space posture term while the hand holds its pose (MuJoCo's float64 kinematics); without
+    the term they stay twisted. (The self-motion through the twisted pose does not pass through the reset pose
+    itself: the twist shrinks to about 0.73 of itself in 25 control steps, not to zero.)"""
+    arm = ArmIndices.from_model(model)
+    twisted = np.asarray(RESET_QPOS) + np.asarray([0.6, 0.0, -0.6, 0.0, 0.0, 0.0, 0.0])
+    data = mujoco.MjData(model)
+    data.qpos[:7] = twisted
+    mujoco.mj_kinematics(model, data)
+    target_pos, target_rot = data.site("panda_ee").xpos.copy(), data.site("panda_ee").xmat.reshape(3, 3).copy()
+    mx = mjx.put_model(model)
+
+    def settle(cfg):
+        solve = jax.jit(lambda d: solve_ik(mx, d, arm, jnp.asarray(target_pos), jnp.asarray(target_rot), cfg))
+        dx = mjx.put_data(model, data)
+        for _ in range(25):
+            dx = dx.replace(qpos=dx.qpos.at[:7].set(solve(mjx.kinematics(mx, dx))))
+        return np.asarray(dx.qpos[:7], np.float64)
+
+    twist = lambda q: np.linalg.norm(q - np.asarray(RESET_QPOS))
+    for cfg in (ControllerConfig(), ControllerConfig(posture_gain=0.0)):
+        q = settle(cfg)
+        check = mujoco.MjData(model)
+        check.qpos[:7] = q
+        mujoco.mj_kinematics(model, check)
+        assert np.linalg.norm(check.site("panda_ee").xpos - target_pos) < 2e-3
+        rot_err = np.linalg.norm(np.asarray(geo.mat_to_axis_angle(
+            jnp.asarray(target_rot @ check.site("panda_ee").xmat.reshape(3, 3).T, jnp.float32))))  # fmt: skip
+        assert rot_err < np.deg2rad(1.0)
+        if cfg.posture_gain:
+            assert twist(q) < 0.8 * twist(twisted), (twist(q), twist(twisted))
+        else:
+            assert twist(q) > 0.95 * twist(twisted), (twist(q), twist(twisted))
