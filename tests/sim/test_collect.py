@@ -58,8 +58,8 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
     assert json.loads((out / "collection.json").read_text())["short"] == {}
     ds = DemoDataset(out, horizon=4)
     assert [e["seed"] for e in ds.episodes] == [m["seed"] for m in staged]
-    # The demos' states and actions are those the collector recorded before it shared the evaluator's rollout
-    # program (golden: the same command at ca0dc9d, which scanned its own expert loop; equal bit for bit then)
+    # The demos' states and actions stay those the collector recorded when the golden was written (the same
+    # command with the IK's posture term, 03d8241; the same step counts as before the term, other joint paths)
     golden = np.load(pathlib.Path(__file__).parent / "golden" / "collector_trajectories.npz")
     for e in ds.episodes:
         records = [ds.record(i) for i in range(e["first_record"], e["first_record"] + e["num_steps"])]
