@@ -121,6 +121,9 @@ PULL_ANGLES_DEG = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 87.0)  # succ
 PULL_SPEED = 0.4
 HOOK_OUT_M = 0.02  # TCP this far out from the bar's centre (the door-side pad sits between bar and door)
 HOOK_PAST_M = 0.015  # and this far past it towards the hinge (the bar at the middle of the 4 cm pads)
+# and this far below the bar's centre (its lower post is 8 cm below): at the centre, 1.55 m up, the hand fell short
+# of the bar when the robot stood 4-5 cm further back than its anchor
+HOOK_BELOW_M = 0.045
 
 
 def _rot_z(angle):
@@ -140,11 +143,11 @@ def _pull_open(data, door: Door, hinge_xy, door_width, sign, bottom_z):
 
     def point(deg, tol, budget, speed=1.0, back=0.0, out=0.0, z=None, hand_deg=None):
         """An open-hand waypoint at the hook point with the door `deg` open, `back` m against the approach (away
-        from the hinge) and `out` m out of the door (at height `z`, default the handle's); the fingers point
+        from the hinge) and `out` m out of the door (at height `z`, default the hook's); the fingers point
         along -sign * y turned with the door (or as with the door `hand_deg` open)."""
         a = sign * jnp.deg2rad(deg)
         xy = hinge + _rot_z(a) @ (hook + v(-out, sign * back))
-        z = handle[2:] if z is None else v(z)
+        z = handle[2:] - HOOK_BELOW_M if z is None else v(z)
         yaw = sign * jnp.deg2rad(deg if hand_deg is None else hand_deg) - sign * math.pi / 2
         return jnp.concatenate([xy, z]), OPEN, yaw, tol, budget, speed
 
