@@ -106,8 +106,8 @@ def cpu_drawers() -> Study:
 
 @register
 def gpu_doors_drawers() -> Study:
-    """GPU study: RGB vs EE-pointmap small policies (61M parameters, from scratch) on 5 of the 6 Doors + Drawers
-    tasks in kitchens that vary (10 training layouts, RoboCasa365's spawn deviation; see `cpu_drawers_varied`), trained on
+    """GPU study: RGB vs EE-pointmap small policies (61M parameters, from scratch) on the 6 Doors + Drawers tasks
+    in kitchens that vary (10 training layouts, RoboCasa365's spawn deviation; see `cpu_drawers_varied`), trained on
     50 demos per task (128 px, `low` camera jitter), evaluated in the 2 held-out layouts and palettes along the
     camera-shift sweep (fixed, `low`, twice and three times `low`, the held-out `unseen` placement), 30 held-out
     scenes per task and protocol, each arm against its blind self, a state-only arm on the same demos, and the
@@ -124,9 +124,7 @@ def gpu_doors_drawers() -> Study:
         Arm("pointmap", "small_kitchen_pointmap", _steps(1_500, 64) + gpu),
         Arm("state_only", "small_kitchen_state_only", _steps(500, 64) + gpu, protocols=("fixed",), blind=False),
     )
-    # CloseDoubleDoor is left out: its expert closes 2 of 16 doors in the varied kitchens on the CPU (16 of 16 in
-    # the fixed one): narrow double doors and an off-centre robot fold the arm while it pushes (docs/simulator.md)
-    tasks = ("CloseSingleDoor", "OpenDoubleDoor", "OpenSingleDoor", "CloseDrawer", "OpenDrawer")
+    tasks = ("CloseDoubleDoor", "CloseSingleDoor", "OpenDoubleDoor", "OpenSingleDoor", "CloseDrawer", "OpenDrawer")
     demos = CollectRecipe(tasks, episodes_per_task=50, camera_jitter="low", image_size=128, layouts="seen",
                           spawn_deviation_m=(0.15, 0.05))  # fmt: skip
     return Study(

@@ -73,16 +73,17 @@ def _door_point(hinge_xy, radius, sign, angle, outward):
     return jnp.asarray(hinge_xy, jnp.float32) + radius * along + outward * normal
 
 
-def _push_closed(hinge_xy, door_width, sign, bottom_z):
+def _push_closed(hinge_xy, door_width, sign, bottom_z, turn_with_door=False):
     """Close an open door from its outside: pass under the door's bottom edge to its outer side, rise, then sweep
-    around the hinge back to the closed plane, pushing the outer face. The hand turns with the door, its closing
-    axis (the palm's long side) along the door: across it, the palm reached under the door's bottom edge from the
-    outer side and caught it on the way up."""
+    around the hinge back to the closed plane, pushing the outer face. `turn_with_door`: the hand turns with the
+    door, its closing axis (the palm's long side) along the door, as the double doors need (across it, the palm
+    reached under the door's bottom edge from the outer side and caught it on the way up); else the hand keeps
+    yaw 0 (turning with the microwave's door, the push lost the door at 61 deg in 3 of 11 fixed-kitchen scenes)."""
     radius, push_z, under_z = 0.6 * door_width, bottom_z + 0.06, bottom_z - 0.09
     deg = jnp.deg2rad
 
     def along_door(a):
-        return wrap_half_turn(sign * deg(a))
+        return wrap_half_turn(sign * deg(a)) if turn_with_door else jnp.zeros(())
 
     inner = _door_point(hinge_xy, radius, sign, deg(95.0), -0.10)
     outer = _door_point(hinge_xy, radius, sign, deg(95.0), 0.06)
@@ -91,10 +92,13 @@ def _push_closed(hinge_xy, door_width, sign, bottom_z):
         (jnp.concatenate([outer, v(under_z)]), CLOSE, along_door(95.0), 0.015, 40),
         (jnp.concatenate([outer, v(push_z)]), CLOSE, along_door(95.0), 0.015, 30),
     ]
-    for a in (80.0, 60.0, 40.0, 20.0, 8.0, 0.0):  # to the closed plane: at 2 deg some doors stayed 5-6 deg open
+    # The hand turned with the door pushes to the closed plane (at 2 deg some double doors stayed 5-6 deg open);
+    # at yaw 0 it stops at 2 deg (pushing a shut door with it jammed the wrist).
+    last = 0.0 if turn_with_door else 2.0
+    for a in (80.0, 60.0, 40.0, 20.0, 8.0, last):
         xy = _door_point(hinge_xy, radius, sign, deg(a), 0.025)
         points.append((jnp.concatenate([xy, v(push_z)]), CLOSE, along_door(a), 0.015, 40, 0.5))
-    points.append((points[-1][0] + v(-0.20, 0, 0), CLOSE, along_door(0.0), 0.02, 40))
+    points.append((points[-1][0] + v(-0.20, 0, 0), CLOSE, along_door(last), 0.02, 40))
     return waypoints(*points)
 
 
@@ -191,7 +195,10 @@ def _close_single(h, data, variant):
 
 def _close_double(h, data, variant):
     doors = _door_hinges(h)
-    right, left = _push_closed(*doors["double_r"]), _push_closed(*doors["double_l"])
+    right, left = (
+        _push_closed(*doors["double_r"], turn_with_door=True),
+        _push_closed(*doors["double_l"], turn_with_door=True),
+    )
     return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), right, left)
 
 
