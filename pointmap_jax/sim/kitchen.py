@@ -38,8 +38,9 @@ STAND_OFF_M = 0.20
 DRAWER_STAND_OFF_M = 0.30
 DRAWER_SIDE_GAP_M = 0.30
 # The farthest a double-door cabinet's hinge may be from the arm mount along the counter for the expert to close
-# that door from its outer side (measured: closed at 0.55-0.60 m, never at 0.59-0.63 m, hinge height 1.39 m).
-ARM_DOOR_REACH_M = 0.575
+# that door from its outer side (measured in varied kitchens: closed up to 0.568 m, missed at 0.573 m with the hand
+# 3 cm short of the door's outer side, never closed at 0.59-0.63 m; hinge height 1.39 m).
+ARM_DOOR_REACH_M = 0.55
 FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
 # MJX's `max_contact_points` per kitchen (fixtures only / with objects): each condim group of contacts keeps its N
 # most penetrating. A contact that does not penetrate (distance >= its margin, 0 here) gets an all-zero constraint

@@ -47,11 +47,15 @@ def _spout_init(key, h, qpos):
 
 
 def _faucet_off(h, data, variant):
+    """Press the lever's tip down with the closed fingertips, the fingers pitched towards the faucet as
+    `_faucet_on`'s: with them straight down the hand stopped 6 cm short of the tip (the arm at its reach) when
+    the robot stood 0.73 m from the lever, 5 cm further back than its anchor (RoboCasa365's spawn deviation)."""
     tip = data.site_xpos[h.sink.lever_site]
     return waypoints(
         (tip + v(0, 0, 0.08), CLOSE, 0.0, 0.01, 80),
         (tip + v(0.01, 0, -0.06), CLOSE, 0.0, 0.01, 60, 0.25),
         (tip + v(-0.05, 0, 0.15), CLOSE, 0.0, 0.02, 40),
+        pitch=FAUCET_PITCH,
     )
 
 
