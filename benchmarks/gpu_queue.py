@@ -14,8 +14,9 @@ At the end, and after every stage, `OUT/gpu_records.tar.gz` packs the records, t
 the study's report (everything small; no data or checkpoints) and `OUT/queue.json` says what ran.
 
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
-two issues' goals), then the expert tables under fixed cameras, in varied kitchens and under randomized cameras
-(about 5-7 minutes each; the objects family is too slow for the CPU), then the GPU study (about 25 minutes in
+two issues' goals; the two renderers side by side once warp-lang is staged), then the expert tables under fixed
+cameras, in varied kitchens and under randomized cameras (about 5-7 minutes each; the objects family is too slow
+for the CPU), then the GPU study (about 25 minutes in
 resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size
 closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
@@ -24,6 +25,7 @@ in it still parses and runs.
 
 import argparse
 import dataclasses
+import importlib.util
 import json
 import os
 import pathlib
@@ -40,12 +42,14 @@ _RESERVE_S = 15.0  # kept back from the budget for packing the records
 @dataclasses.dataclass(frozen=True)
 class Stage:
     """One command of the queue. `argv` is run as `python -m <argv...>`; `min_s` is the least budget it is
-    started with; `resumable` stages (the study) get the budget left as `--budget-s` and may exit 75."""
+    started with; `resumable` stages (the study) get the budget left as `--budget-s` and may exit 75; a stage
+    that `requires` a module (warp, carried in parts) is passed over, still pending, until it imports."""
 
     name: str
     argv: tuple[str, ...]
     min_s: float
     resumable: bool = False
+    requires: str | None = None  # a module that must import (else the stage waits for a later call)
 
 
 def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
@@ -55,6 +59,8 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         return [
             Stage("sim", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
                           "--image-size", "16", "--cull"), 30),
+            Stage("sim_renderers", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
+                                    "--image-size", "16", "--renderer", "jax", "mjwarp"), 30, requires="warp"),
             Stage("model", ("benchmarks.model_bench", "--tiny", "--geometry", "none", "pointmap", "--breakdown",
                             "--batch", "2", "--repeats", "1", "--num-steps", "2"), 30),
             Stage("train_loop", ("benchmarks.train_bench", "--config", "debug_pointmap", "--steps", "3",
@@ -77,6 +83,9 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     return [
         Stage("sim", ("benchmarks.sim_bench", "--batch", "256", "2048", "--steps", "5", "--repeats", "3", "--cull"),
               150),
+        # issue T: the JAX ray caster and MuJoCo Warp on the same states (once warp-lang's parts are staged)
+        Stage("sim_renderers", ("benchmarks.sim_bench", "--batch", "256", "2048", "--steps", "5", "--repeats", "3",
+                                "--renderer", "jax", "mjwarp"), 200, requires="warp"),
         Stage("model", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown", "--attention",
                         "cudnn", "--repeats", "5"), 200),
         Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32",
@@ -180,6 +189,11 @@ def main(argv=None) -> int:
         entry = queue.get(stage.name)
         if entry["status"] in ("done", "failed"):
             print(f"[gpu_queue] {stage.name}: {entry['status']} earlier, skipped", flush=True)
+            continue
+        if stage.requires and importlib.util.find_spec(stage.requires) is None:
+            print(f"[gpu_queue] {stage.name}: needs {stage.requires}, not installed (stage its wheel): later call",
+                  flush=True)  # fmt: skip
+            complete = False
             continue
         left = args.budget_s - (time.monotonic() - start) - _RESERVE_S
         if left < stage.min_s:

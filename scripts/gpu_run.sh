@@ -7,16 +7,57 @@
 #   bash scripts/wheelhouse.sh                          # here, once: the wheels into .whl (git-ignored)
 #   POINTMAP_COMMIT=$(git rev-parse --short HEAD) bash scripts/gpu_run.sh [--budget-s 540] [--only STAGE ...]
 #   bash scripts/gpu_run.sh --dry                       # any machine, the CPU included: the queue at tiny sizes
+#   bash scripts/gpu_run.sh --stage-warp                # carrying .warp/partK: stage one part of warp-lang, exit
+#
+# warp-lang (MuJoCo Warp, the `sim_renderers` stage) is too large for one call: `wheelhouse.sh` splits it into
+# .warp/part0, part1, ...; send one `--stage-warp` call per part to the same warm machine (each carries that
+# part alone), then the usual call carrying .whl joins the parts, checks the wheel's checksum and installs it.
 #
 # Exit status: 0 when every stage it ran is done, 75 when work is left for the next call.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
+STAGE_ONLY=0
+args=()
+for arg in "$@"; do
+  if [ "$arg" = "--stage-warp" ]; then STAGE_ONLY=1; else args+=("$arg"); fi
+done
+set -- "${args[@]+"${args[@]}"}"
+
+SITE=/tmp/pointmap_site
+WARP_STAGE=/tmp/pointmap_warp
+# Copies the carried warp-lang parts to this machine's disk; once every part is there, joins, checks and installs
+# the wheel into SITE. Prints how many parts it holds.
+stage_warp() {
+  for dir in .warp/part*/; do
+    [ -f "$dir/WHEEL" ] || continue
+    mkdir -p "$WARP_STAGE" && cp "$dir"/* "$WARP_STAGE"/
+  done
+  [ -f "$WARP_STAGE/WHEEL" ] || return 0
+  local name parts sum have
+  read -r name parts sum < "$WARP_STAGE/WHEEL"
+  have=$(ls "$WARP_STAGE/$name".part* 2>/dev/null | wc -l)
+  echo "gpu_run: warp-lang parts staged: $have of $parts"
+  if [ "$have" -eq "$parts" ] && [ ! -f "$SITE/.warp_installed" ] && [ "$STAGE_ONLY" -eq 0 ]; then
+    cat "$WARP_STAGE/$name".part* > "$WARP_STAGE/$name"
+    if ! echo "$sum  $WARP_STAGE/$name" | sha256sum -c --quiet; then
+      echo "gpu_run: the joined warp-lang wheel fails its checksum; re-stage its parts" >&2
+      rm -f "$WARP_STAGE"/*
+      return 0
+    fi
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target "$SITE" "$WARP_STAGE/$name" \
+      && touch "$SITE/.warp_installed" && echo "gpu_run: warp-lang installed"
+  fi
+}
+if [ "$STAGE_ONLY" -eq 1 ]; then
+  stage_warp
+  exit 0
+fi
+
 if [ -x .venv/bin/python ]; then
   PY=.venv/bin/python  # a development checkout: the locked environment
 else
   PY=python3
-  SITE=/tmp/pointmap_site
   # the wheels once per machine: a second call to the same warm machine finds them installed
   if [ ! -f "$SITE/.installed" ]; then
     if ! ls .whl/*.whl >/dev/null 2>&1; then
@@ -27,6 +68,7 @@ else
       .whl/*.whl || exit 2
     touch "$SITE/.installed"
   fi
+  stage_warp
   export PYTHONPATH="$SITE:$PWD${PYTHONPATH:+:$PYTHONPATH}"
 fi
 export PYTHONUNBUFFERED=1
@@ -37,8 +79,13 @@ export POINTMAP_CACHE=${POINTMAP_CACHE:-/tmp/pointmap_cache}
 import importlib.metadata as md, os, jax
 print("gpu_run: device", jax.devices()[0].device_kind, "x", jax.device_count(), "| commit",
       os.environ.get("POINTMAP_COMMIT", "unknown"))
-print("gpu_run:", ", ".join(f"{n} {md.version(n)}" for n in ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint",
-                                                             "mujoco", "mujoco-mjx", "numpy")))
+def version(name):
+    try:
+        return md.version(name)
+    except md.PackageNotFoundError:
+        return "absent"
+print("gpu_run:", ", ".join(f"{n} {version(n)}" for n in ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint",
+                                                         "mujoco", "mujoco-mjx", "warp-lang", "numpy")))
 EOF
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.used,memory.total,driver_version \
   --format=csv,noheader

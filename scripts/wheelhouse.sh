@@ -7,6 +7,11 @@
 #   # on the offline machine, from the repo root:
 #   python3 -m pip install --no-index --no-deps --target /tmp/site DIR/*.whl && export PYTHONPATH=/tmp/site:$PWD
 #
+# It also writes warp-lang's wheel (MuJoCo Warp's kernels, renderer="mjwarp"; 149 MB, more than one device call
+# carries) as parts of at most 48 MiB in .warp/part0, .warp/part1, ... (git-ignored), each with the whole
+# wheel's checksum: carry one part per call to a warm machine (`scripts/gpu_run.sh --stage-warp`), and the call
+# that finds every part joins and installs it.
+#
 # JAX, NumPy and the CUDA plugins are left out on purpose: the machine's own builds match its driver. MJX's
 # bundled test models (6.5 MB of meshes) are stripped from its wheel; nothing imports them.
 set -euo pipefail
@@ -38,3 +43,23 @@ for wheel in "$DIR"/mujoco_mjx-*.whl; do
   zip -q -d "$wheel" 'mujoco/mjx/test_data/*' || true
 done
 du -sh "$DIR"
+
+WARP=.warp
+pin=$(grep -i "^warp-lang==" requirements.lock)
+rm -rf "$WARP" && mkdir -p "$WARP/whole"
+python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: --python-version 3.12 \
+  --implementation cp "${PLATFORMS[@]}" -d "$WARP/whole" "$pin"
+wheel=$(ls "$WARP"/whole/warp_lang-*.whl)
+name=$(basename "$wheel")
+split -b 48M -d -a 2 "$wheel" "$WARP/whole/$name.part"
+parts=$(ls "$WARP"/whole/"$name".part* | wc -l)
+sum=$(sha256sum "$wheel" | cut -d' ' -f1)
+i=0
+for part in "$WARP"/whole/"$name".part*; do
+  mkdir -p "$WARP/part$i"
+  mv "$part" "$WARP/part$i/"
+  printf '%s %s %s\n' "$name" "$parts" "$sum" > "$WARP/part$i/WHEEL"
+  i=$((i + 1))
+done
+rm -rf "$WARP/whole"
+du -sh "$WARP"/part*

@@ -6,6 +6,7 @@ import pathlib
 import time
 
 from pointmap_jax.eval import rollout, tables
+from pointmap_jax.sim.env import RENDERERS
 from pointmap_jax.training import tracking
 
 
@@ -30,6 +31,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="kitchen layouts (sim.layouts): the default, or varied training / held-out")  # fmt: skip
     parser.add_argument("--spawn-deviation", type=float, nargs=2, default=(0.0, 0.0), metavar=("ALONG_M", "TOWARDS_M"),
                         help="robot placement deviation half-ranges; RoboCasa365's: 0.15 0.05")  # fmt: skip
+    parser.add_argument("--renderer", default="jax", choices=RENDERERS,
+                        help="what draws the policy's frames: the JAX ray caster or MuJoCo Warp")  # fmt: skip
     parser.add_argument("--tokenizer", help="PaliGemma SentencePiece model, for checkpoints that take text prompts")
     parser.add_argument("--out", default="eval_out")
     parser.add_argument("--wandb", action="store_true", help="also log the table and videos to Weights & Biases")
@@ -84,7 +87,7 @@ def main(argv=None) -> dict:
         tasks=tables.resolve_tasks(args.tasks), episodes=args.episodes, cameras=args.cameras,
         execute_steps=args.execute_steps, seed=args.seed, image_size=args.image_size, max_steps=args.max_steps,
         style=args.style, instances=args.instances, videos=args.videos, ablate=args.ablate, layouts=args.layouts,
-        spawn_deviation_m=tuple(args.spawn_deviation),
+        spawn_deviation_m=tuple(args.spawn_deviation), renderer=args.renderer,
     )  # fmt: skip
     policy, prompt_fn = (args.policy, None) if args.policy else load_policy(args.checkpoint, args.tokenizer)
     start = time.perf_counter()

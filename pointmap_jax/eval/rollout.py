@@ -36,7 +36,7 @@ from pointmap_jax.data.schema import kitchen_state
 from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
-from pointmap_jax.sim.env import KitchenEnv, make_env
+from pointmap_jax.sim.env import RENDERERS, KitchenEnv, make_env
 from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
 
@@ -62,12 +62,15 @@ class EvalConfig:
     ablate: str = "none"  # "images": the blind control (constant zero RGB and depth to the policy)
     layouts: str = "fixed"  # kitchen layouts (`sim.layouts`): "fixed", or the held-out "unseen" / training "seen"
     spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # robot placement deviation (env.make_env)
+    renderer: str = "jax"  # what draws the policy's frames: "jax" or "mjwarp" (MuJoCo Warp; env.make_env)
 
     def __post_init__(self):
         if self.cameras not in CAMERA_PROTOCOLS:
             raise ValueError(f"cameras must be one of {sorted(CAMERA_PROTOCOLS)}, got {self.cameras!r}")
         if self.ablate not in ABLATIONS:
             raise ValueError(f"ablate must be one of {ABLATIONS}, got {self.ablate!r}")
+        if self.renderer not in RENDERERS:
+            raise ValueError(f"renderer must be one of {RENDERERS}, got {self.renderer!r}")
         if self.episodes < 1 or self.execute_steps < 1:
             raise ValueError("episodes and execute_steps must be >= 1")
 
@@ -161,6 +164,8 @@ def _env(tasks: tuple[str, ...], image_size: int, style: str, instances: str, la
 
 
 def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, video_dir):
+    # the physics runs in `env`'s programs whatever draws the frames: `view` observes its states
+    view = env.with_renderer(config.renderer)
     device = jax.devices()[0]
     # Committed to one device from the start, like the chunks' (advance's) outputs: the `unseen` protocol's camera
     # poses are made in `_reset_batch`, uncommitted, and would compile the observation a second time.
@@ -172,7 +177,7 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
     batched = kind == "model" and hasattr(policy, "infer_batch")
     advance = chunk_program(env, config.execute_steps)
     kind_index = jnp.int32(POLICY_KINDS.index(kind))
-    observe = _batched_observe(env)
+    observe = _batched_observe(view)
     n = state.task.shape[0]
     ex = initial_experts(n)
     succeeded, steps = jnp.zeros(n, bool), jnp.zeros(n, jnp.int32)
@@ -231,13 +236,14 @@ def _evaluate_family(env, config, policy, family_tasks, progress, prompt_fn, vid
         for j, i in enumerate(recorded):
             scene = {"task": meta[i]["task"], "variant": int(state.variant[i]), "palette": int(state.palette[i]),
                      "mount_pos": np.asarray(state.mount_pos[i]), "layout": int(state.layout[i])}  # fmt: skip
-            frames = episode_frames(env, scene, qpos[: int(steps[i]) + 1, j], camera_poses[i])
+            frames = episode_frames(view, scene, qpos[: int(steps[i]) + 1, j], camera_poses[i])
             name = f"{meta[i]['task']}_{meta[i]['seed'][3]:03d}_{'success' if succeeded[i] else 'fail'}.mp4"
             meta[i]["video"] = str(write_mp4(pathlib.Path(video_dir) / name, frames))
     for i, m in enumerate(meta):
         m.update(
             success=bool(succeeded[i]), steps=int(steps[i]), instruction=prompts[i], cameras=config.cameras,
             contact_headroom=None if headroom[i] == np.iinfo(np.int32).max else int(headroom[i]), ablate=config.ablate,
+            renderer=view.renderer,
             layout_set=env.layout_set, layout=int(state.layout[i]), mount_pos=np.asarray(state.mount_pos[i]).tolist(),
             palette=int(state.palette[i]), variant=int(state.variant[i]),
             camera_poses={name: camera_poses[i, j].round(5).tolist() for j, name in enumerate(rig.THIRD_PERSON)},

@@ -12,10 +12,10 @@ interrupted collection (staged episodes are kept; attempts continue from the las
 adds K copies of every demo seen from freshly jittered third-person cameras (viewpoint augmentation at
 collection time). `--layouts seen` draws each episode's kitchen from the varied training layouts (`sim.layouts`)
 and `--spawn-deviation` moves the robot off its anchor by RoboCasa365's deviation; each episode's scene records
-its layout index and mount position, so it re-renders exactly.
-Training-distribution settings: "seen" palettes and object instance split "A". Writes `collection.json`
-(per-task attempts, successes and the expert success rate, wall time summed over resumed runs) next to the
-dataset.
+its layout index and mount position, so it re-renders exactly; `--renderer mjwarp` draws the frames with MuJoCo
+Warp (the scene records which renderer did). Training-distribution settings: "seen" palettes and object instance
+split "A". Writes `collection.json` (per-task attempts, successes and the expert success rate, wall time summed
+over resumed runs) next to the dataset.
 """
 
 import argparse
@@ -34,7 +34,7 @@ from pointmap_jax.data.dataset import DatasetWriter
 from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
-from pointmap_jax.sim.env import KitchenEnv, make_env
+from pointmap_jax.sim.env import RENDERERS, KitchenEnv, make_env
 from pointmap_jax.sim.rerender import jittered_poses, render_episode, scene_env
 from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
@@ -58,14 +58,16 @@ def _reset(env: KitchenEnv):
     return jax.jit(jax.vmap(env.reset))
 
 
-def _scene(env: KitchenEnv, state, i: int) -> dict:
+def _scene(env: KitchenEnv, state, i: int, renderer: str) -> dict:
+    """The stored scene of env i: what rebuilds its model and renders it again (`rerender.scene_env`), with the
+    renderer that draws its frames (the physics env itself renders nothing)."""
     task_index = int(state.task[i])
     return {
         "task": env.tasks[task_index], "variant": int(state.variant[i]),
         "mount_pos": np.asarray(state.mount_pos[i]).tolist(), "palette": int(state.palette[i]),
         "family": TASKS[env.tasks[task_index]].family, "style": env.style, "instances": "A",
         "image_size": env.image_size, "layout_set": env.layout_set, "layout": int(state.layout[i]),
-        "layouts": env.layouts, "spawn_deviation_m": list(env.spawn_deviation_m),
+        "layouts": env.layouts, "spawn_deviation_m": list(env.spawn_deviation_m), "renderer": renderer,
     }  # fmt: skip
 
 
@@ -93,13 +95,16 @@ def collect(
     tasks: list[str], episodes_per_task: int, camera_jitter: str, out: str | pathlib.Path, *, image_size: int = 128,
     batch: int = 32, seed: int = 0, max_attempts: int = 3, rerender_views: int = 0, progress: bool = True,
     workers: int | None = None, deadline: float | None = None, layouts: str = "fixed",
-    spawn_deviation_m: tuple[float, float] = (0.0, 0.0),
+    spawn_deviation_m: tuple[float, float] = (0.0, 0.0), renderer: str = "jax",
 ) -> dict:  # fmt: skip
     """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
     the collection summary (also written to OUT/collection.json). `workers`: processes encoding the episodes
     (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core).
     `deadline` (a `time.monotonic()` time): past it, no new batch starts; the episodes staged so far are kept and
-    `OutOfTime` is raised (the same call resumes the collection)."""
+    `OutOfTime` is raised (the same call resumes the collection). `renderer`: what draws the frames ("jax" or
+    "mjwarp", `sim.env.make_env`), recorded in every episode's scene so that it re-renders exactly."""
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}.")
     if not tasks:
         raise ValueError("tasks is empty: name at least one task (sim.tasks.TASKS).")
     if camera_jitter not in rig.JITTER:
@@ -110,7 +115,7 @@ def collect(
     with DatasetWriter(out, image_size=(image_size, image_size), workers=workers) as writer:
         # leaving early (an error, Ctrl-C) still commits every episode encoded so far: a re-run resumes there
         return _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-                        rerender_views, progress, deadline, layouts, tuple(spawn_deviation_m))  # fmt: skip
+                        rerender_views, progress, deadline, layouts, tuple(spawn_deviation_m), renderer)  # fmt: skip
 
 
 class OutOfTime(RuntimeError):
@@ -118,7 +123,7 @@ class OutOfTime(RuntimeError):
 
 
 def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, batch, seed, max_attempts,
-             rerender_views, progress, deadline, layouts, spawn_deviation_m) -> dict:  # fmt: skip
+             rerender_views, progress, deadline, layouts, spawn_deviation_m, renderer) -> dict:  # fmt: skip
     # progress of earlier, interrupted runs: attempts per task and the wall time of their completed batches
     progress_path = out / "_staging" / "progress.json"
     earlier = json.loads(progress_path.read_text()) if progress_path.exists() else {"attempts": {}, "wall_s": 0.0}
@@ -185,7 +190,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 if won.size == 0 or successes[t] >= episodes_per_task:
                     continue
                 n = int(won[0]) + 1
-                scene = _scene(env, initial, i)
+                scene = _scene(env, initial, i, renderer)
                 poses = np.asarray(initial.camera_poses[i])
                 meta = {
                     "seed": seeds.episode_seed("collect", seed, *episode_seeds[i]),
@@ -219,8 +224,8 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     summary = {
         "tasks": per_task, "episodes_per_task": episodes_per_task, "camera_jitter": camera_jitter,
         "image_size": image_size, "layouts": layouts, "spawn_deviation_m": list(spawn_deviation_m),
-        "rerender_views": rerender_views, "seed": seed, "wall_s": earlier_wall_s + time.perf_counter() - start,
-        "resumed_wall_s": earlier_wall_s,
+        "renderer": renderer, "rerender_views": rerender_views, "seed": seed,
+        "wall_s": earlier_wall_s + time.perf_counter() - start, "resumed_wall_s": earlier_wall_s,
         "dataset": str(version_dir), "bytes": sum(p.stat().st_size for p in version_dir.iterdir()),
         "short": short, "num_episodes": None, "num_steps": None,
         "backend": jax.default_backend(), "device": jax.devices()[0].device_kind,
@@ -249,12 +254,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--layouts", default="fixed", choices=("fixed", "seen"), help="kitchen layouts (sim.layouts)")
     parser.add_argument("--spawn-deviation", type=float, nargs=2, default=(0.0, 0.0), metavar=("ALONG_M", "TOWARDS_M"),
                         help="robot placement deviation half-ranges; RoboCasa365's: 0.15 0.05")  # fmt: skip
+    parser.add_argument("--renderer", default="jax", choices=RENDERERS, help="what draws the frames (sim.env)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     summary = collect(
         resolve_tasks(args.tasks), args.episodes_per_task, args.camera_jitter, args.out, image_size=args.image_size,
         batch=args.batch, seed=args.seed, max_attempts=args.max_attempts, rerender_views=args.rerender_views,
         workers=args.workers, layouts=args.layouts, spawn_deviation_m=tuple(args.spawn_deviation),
+        renderer=args.renderer,
     )  # fmt: skip
     print(json.dumps({k: v for k, v in summary.items() if k != "tasks"}, indent=1))
     return summary

@@ -14,6 +14,7 @@ anchor by RoboCasa365's spawn deviation, `spawn_deviation_m`) and the colour pal
 """
 
 import dataclasses
+import functools
 import os
 
 import jax
@@ -36,14 +37,15 @@ from pointmap_jax.sim.kitchen import (
     build_kitchen,
     palette_rgba,
 )
+from pointmap_jax.sim.mjwarp_renderer import WarpCameras, render_model
 from pointmap_jax.sim.renderer import RenderScene, render
 from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks.placement import target_geom
 
 # RoboCasa's PandaOmron arm reset (rad), with robosuite's N(0, 0.02) init noise per joint.
-INIT_QPOS = RESET_QPOS
 INIT_NOISE = 0.02
 STYLES = {"seen": SEEN_PALETTES, "unseen": UNSEEN_PALETTES}
+RENDERERS = ("jax", "mjwarp")  # `make_env(renderer=...)`: the project's JAX ray caster, MuJoCo Warp's
 # RoboCasa365's base spawn deviation, uniform +-(0.15 m along the counter, 0.05 m towards / away from it) around
 # the placement pose (its counter frame's x and y; here world y and x).
 ROBOCASA365_SPAWN_DEVIATION_M = (0.15, 0.05)
@@ -111,6 +113,8 @@ class KitchenEnv:
     # what differs between the layouts' handles, stacked [n_layouts, ...]: site_rest, geom_size, layout values
     layout_handles: dict = dataclasses.field(default_factory=dict)
     spawn_deviation_m: tuple[float, float] = (0.0, 0.0)  # +- (along the counter, towards it) around the anchor
+    renderer: str = "jax"  # what draws the frames: "jax" (`renderer.render`) or "mjwarp" (MuJoCo Warp)
+    warp: WarpCameras | None = None  # the MuJoCo Warp cameras when renderer == "mjwarp"
 
     cameras = rig.CAMERAS
 
@@ -142,6 +146,11 @@ class KitchenEnv:
     def layout_set(self) -> str:
         """ "fixed" (the one default layout) or "varied" (`sim.layouts.varied_layouts`): what a layout index names."""
         return "fixed" if self.layouts == "fixed" else "varied"
+
+    def with_renderer(self, renderer: str) -> "KitchenEnv":
+        """This env drawing its frames with `renderer` (`RENDERERS`); the physics, and so every state, stays the
+        same: a state of one renders in the other (e.g. one rollout program, observed by either)."""
+        return _with_renderer(self, renderer)
 
     def handles_for(self, layout: jax.Array) -> Handles:
         """The handles of layout index `layout` (int32 [], may be traced): its fixture sites at rest, geom sizes
@@ -201,7 +210,7 @@ class KitchenEnv:
         layout = draw[jax.random.randint(jax.random.fold_in(key, 101), (), 0, len(draw))] if len(draw) > 1 else draw[0]
         h = self.handles_for(layout)
         qpos = jnp.asarray(self.mj_model.qpos0, jnp.float32)
-        arm_q = jnp.asarray(INIT_QPOS) + INIT_NOISE * jax.random.normal(k_noise, (7,))
+        arm_q = jnp.asarray(RESET_QPOS) + INIT_NOISE * jax.random.normal(k_noise, (7,))
         qpos = qpos.at[jnp.asarray(self.arm.qpos)].set(arm_q)
         inits = [lambda q, t=t: TASKS[t].init(k_init, h, q) for t in self.tasks]
         qpos, variant, flags = jax.lax.switch(task, inits, qpos)
@@ -300,9 +309,10 @@ class KitchenEnv:
             data = data.replace(qvel=jnp.asarray(qvel, jnp.float32))
         return state.replace(data=data)
 
-    def observe(self, state: EnvState, cameras: tuple[str, ...] | None = None) -> dict:
+    def observe(self, state: EnvState, cameras: tuple[str, ...] | None = None, segmentation: bool = False) -> dict:
         """Observation of `state`, rendered from its qpos (see `pose_from_qpos`); `cameras`: the ones to render
-        (default all of `self.cameras`)."""
+        (default all of `self.cameras`); `segmentation`: also each camera's geom ids int32 [H, W] (-1: no geom)
+        under "segmentation"."""
         cameras = self.cameras if cameras is None else tuple(cameras)
         unknown = sorted(set(cameras) - set(self.cameras))
         if unknown:
@@ -312,29 +322,39 @@ class KitchenEnv:
         pos, rot, base_from_world = self.camera_world_poses(state)
         world_from_cam = geo.make_pose(geo.opencv_from_mujoco_rotation(rot), pos)
         cam_to_base = geo.compose(base_from_world[None], world_from_cam)
-        if cameras != self.cameras:  # (all cameras: no gather, the program that rendered the stored demos)
-            chosen = np.asarray([self.cameras.index(c) for c in cameras])
-            pos, rot, cam_to_base = pos[chosen], rot[chosen], cam_to_base[chosen]
-        fovy = jnp.asarray([rig.FOVY_DEG[c] for c in cameras])
+        # (all cameras: no gather, the program that rendered the stored demos)
+        chosen = None if cameras == self.cameras else np.asarray([self.cameras.index(c) for c in cameras])
+        if chosen is not None:
+            cam_to_base = cam_to_base[chosen]
         rgba, geom_size = self.episode_rgba(state), self.model(state).geom_size
-        rgb, depth, _ = jax.vmap(
-            lambda p, r, f: render(
-                self.scene,
-                d.geom_xpos,
-                d.geom_xmat,
-                p,
-                r,
-                f,
-                size,
-                size,
-                rgba=rgba,
-                geom_size=geom_size,
-                **dict(self.render_options),
-            )
-        )(pos, rot, fovy)
-        depth = jnp.where(depth <= rig.MAX_DEPTH_M, depth, 0.0)
+        if self.warp is not None:  # every camera in one MuJoCo Warp launch, then the requested ones
+            rgb, depth, geom_ids = self.warp.render(d.geom_xpos, d.geom_xmat, pos, rot, rgba, geom_size)
+            if chosen is not None:
+                rgb, depth, geom_ids = rgb[chosen], depth[chosen], geom_ids[chosen]
+        else:
+            if chosen is not None:
+                pos, rot = pos[chosen], rot[chosen]
+            fovy = jnp.asarray([rig.FOVY_DEG[c] for c in cameras])
+            rgb, depth, geom_ids = jax.vmap(
+                lambda p, r, f: render(
+                    self.scene,
+                    d.geom_xpos,
+                    d.geom_xmat,
+                    p,
+                    r,
+                    f,
+                    size,
+                    size,
+                    rgba=rgba,
+                    geom_size=geom_size,
+                    **dict(self.render_options),
+                )
+            )(pos, rot, fovy)
+        in_range = depth <= rig.MAX_DEPTH_M  # what a depth sensor reports; the rest is invalid (0, no geom)
+        depth, geom_ids = jnp.where(in_range, depth, 0.0), jnp.where(in_range, geom_ids, -1)
         ee_pos, ee_rot = ee_pose_in_base(d, self.arm)
-        return {
+        extra = {"segmentation": {c: geom_ids[i] for i, c in enumerate(cameras)}} if segmentation else {}
+        return extra | {
             "images": {c: rgb[i] for i, c in enumerate(cameras)},
             "depth": {c: depth[i] for i, c in enumerate(cameras)},
             "intrinsics": {c: jnp.asarray(geo.intrinsics_from_fovy(rig.FOVY_DEG[c], size, size)) for c in cameras},
@@ -362,6 +382,21 @@ class KitchenEnv:
         return model, data
 
 
+@functools.lru_cache(maxsize=16)
+def _with_renderer(env: KitchenEnv, renderer: str) -> KitchenEnv:
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}.")
+    if renderer == env.renderer:
+        return env
+    if renderer == "jax":
+        return dataclasses.replace(env, renderer="jax", warp=None)
+    visible = np.zeros(env.mj_model.ngeom, bool)  # the geoms the JAX renderer draws, and so MuJoCo Warp too
+    for _, ids, _ in env.scene.groups:
+        visible[ids] = True
+    warp = WarpCameras(render_model(env.spec.xml, visible, env.cameras), env.image_size, env.cameras)
+    return dataclasses.replace(env, renderer="mjwarp", warp=warp, render_options=())  # (the JAX renderer's tuning)
+
+
 def make_env(
     tasks: str | list[str] | tuple[str, ...],
     *,
@@ -375,6 +410,7 @@ def make_env(
     render_options: dict | None = None,
     layouts: str = "fixed",
     spawn_deviation_m: tuple[float, float] = (0.0, 0.0),
+    renderer: str = "jax",
 ) -> KitchenEnv:
     """A kitchen env for one task name or a list (a batch may mix them; they must share a kitchen family).
     `style`: "seen" palettes (training) or the two held-out "unseen" ones; `instances`: object instance split
@@ -386,7 +422,9 @@ def make_env(
     `layout`), or RoboCasa-like varied layouts (`sim.layouts`), "seen" for training or the held-out "unseen";
     `spawn_deviation_m`: (along the counter, towards it) half-ranges of a uniform offset of the robot from its
     anchor per episode (RoboCasa365's: `ROBOCASA365_SPAWN_DEVIATION_M`), the along range narrowed where the arm
-    would lose the task's fixture (`KitchenLayout.along_reach`)."""
+    would lose the task's fixture (`KitchenLayout.along_reach`). `renderer`: "jax" (the project's ray caster,
+    `sim.renderer`, any JAX device) or "mjwarp" (MuJoCo Warp's BVH ray tracer, `sim.mjwarp_renderer`; needs
+    warp-lang, the `mjwarp` extra): the same cameras and observation contract, frames shaded differently."""
     controller = controller or ControllerConfig()
     names = (tasks,) if isinstance(tasks, str) else tuple(tasks)
     unknown = [t for t in names if t not in TASKS]
@@ -401,6 +439,10 @@ def make_env(
         raise ValueError(f"style must be one of {sorted(STYLES)}, got {style!r}.")
     if layout is not None and layouts != "fixed":
         raise ValueError(f"layout= sets the one fixed layout; it cannot be combined with layouts={layouts!r}.")
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}.")
+    if renderer == "mjwarp" and render_options:
+        raise ValueError("render_options tune the JAX renderer (tiling, culling); renderer='mjwarp' takes none.")
     deviation = tuple(float(x) for x in spawn_deviation_m)
     if len(deviation) != 2 or min(deviation) < 0:
         raise ValueError(f"spawn_deviation_m is (along, towards) >= 0 in metres, got {spawn_deviation_m!r}.")
@@ -441,4 +483,4 @@ def make_env(
         contact_dims=np.asarray(mjx.make_data(model)._impl.contact.dim, np.int32),
         layouts=layouts, layout_specs=tuple(specs), layout_draw=draw, layout_leaves=layout_leaves,
         layout_handles=layout_handles, spawn_deviation_m=deviation,
-    )  # fmt: skip
+    ).with_renderer(renderer)  # fmt: skip

@@ -37,20 +37,23 @@ def _render_program(env: KitchenEnv, cameras: tuple[str, ...] | None = None):
 
 @functools.lru_cache(maxsize=4)
 def family_env(
-    family: str, image_size: int, style: str = "seen", instances: str = "A", layout_set: str = "fixed"
-) -> KitchenEnv:
+    family: str, image_size: int, style: str = "seen", instances: str = "A", layout_set: str = "fixed",
+    renderer: str = "jax",
+) -> KitchenEnv:  # fmt: skip
     """An env holding every task of a kitchen family (rendering needs only the scene, not the task's logic) and
-    every layout of `layout_set` ("fixed" or "varied", `KitchenEnv.layout_set`)."""
+    every layout of `layout_set` ("fixed" or "varied", `KitchenEnv.layout_set`), drawn by `renderer`."""
     if layout_set not in ("fixed", "varied"):
         raise ValueError(f"a scene's layout_set is 'fixed' or 'varied', got {layout_set!r}.")
     return make_env(sorted(t for t in TASKS if TASKS[t].family == family), image_size=image_size, style=style,
-                    instances=instances, layouts="fixed" if layout_set == "fixed" else "seen")  # fmt: skip
+                    instances=instances, layouts="fixed" if layout_set == "fixed" else "seen",
+                    renderer=renderer)  # fmt: skip
 
 
 def scene_env(scene: dict) -> KitchenEnv:
-    """The rendering env of a stored episode's `scene` (datasets written before layouts varied: the fixed one)."""
+    """The rendering env of a stored episode's `scene`: its renderer re-renders it exactly (datasets written
+    before layouts varied: the fixed layout; before the renderer was recorded: the JAX renderer)."""
     return family_env(scene["family"], scene["image_size"], scene["style"], scene["instances"],
-                      scene.get("layout_set", "fixed"))  # fmt: skip
+                      scene.get("layout_set", "fixed"), scene.get("renderer", "jax"))  # fmt: skip
 
 
 def render_episode(env: KitchenEnv, scene: dict, qpos: np.ndarray, qvel: np.ndarray, camera_poses: np.ndarray) -> dict:

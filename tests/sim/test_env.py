@@ -25,7 +25,7 @@ from pointmap_jax.sim.tasks import FLAGS, TASKS, update_flags
 from pointmap_jax.sim.tasks import placement as pl
 from pointmap_jax.sim.tasks.carry import tilted_lowest
 from pointmap_jax.sim.tasks.waypoints import MAX_WAYPOINTS
-from tests.sim.mujoco_reference import depth_and_geom_ids
+from tests.sim.mujoco_reference import depth_and_geom_ids, world_camera_view
 
 SIZE = 48
 HALF_PI = math.pi / 2
@@ -358,24 +358,6 @@ def _wrist_geom_ids(env):
     return jax.jit(ids)
 
 
-def _mujoco_view(env, state, cam_pos, cam_rot, fovy):
-    """MuJoCo's OpenGL depth and geom ids of `state` from a world camera at (cam_pos [3], cam_rot [3, 3] MuJoCo
-    axes): the episode's model (`env.to_mujoco`) with one more camera, which shifts no geom id."""
-    ref_model, ref_data = env.to_mujoco(state)
-    model = mujoco.MjModel.from_xml_string(env.spec.xml.replace("<worldbody>", '<worldbody><camera name="probe"/>', 1))
-    for field in ("body_pos", "geom_size", "geom_rgba"):
-        getattr(model, field)[:] = getattr(ref_model, field)
-    cam = model.camera("probe").id
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.asarray(cam_rot, np.float64).reshape(9))
-    model.cam_pos[cam], model.cam_quat[cam], model.cam_fovy[cam] = cam_pos, quat, fovy
-    data = mujoco.MjData(model)
-    data.qpos[:] = ref_data.qpos
-    mujoco.mj_forward(model, data)
-    np.testing.assert_allclose(data.cam_xmat[cam].reshape(3, 3), cam_rot, atol=1e-6)  # placed as asked
-    return depth_and_geom_ids(model, data, "probe", SIZE, SIZE)
-
-
 @pytest.mark.parametrize("pose", ["high_jitter", "unseen"])
 def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose):
     """agentview_left at a `high`-jitter draw and at the held-out `unseen` placement: the ray caster, which
@@ -393,7 +375,7 @@ def test_third_person_render_is_culled_exactly_and_matches_mujoco(env, fns, pose
     base[:3, :3], base[:3, 3] = data.xmat[env.arm.base_body].reshape(3, 3), data.xpos[env.arm.base_body]
     world_from_cam = base @ mount_from_cam
     cam_pos, cam_rot = world_from_cam[:3, 3], world_from_cam[:3, :3]
-    ref_depth, ref_ids = _mujoco_view(env, state, cam_pos, cam_rot, fovy)
+    ref_depth, ref_ids = world_camera_view(env, state, cam_pos, cam_rot, fovy, SIZE)
     draw = jax.jit(render, static_argnums=(0, 6, 7), static_argnames="cull")
     args = (env.scene, data.geom_xpos, data.geom_xmat, cam_pos, cam_rot, fovy, SIZE, SIZE)
     _, depth, ids = (np.asarray(x) for x in draw(*args, geom_size=env.model(state).geom_size, cull=True))
