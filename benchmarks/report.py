@@ -37,7 +37,9 @@ def _variant(record: dict) -> str:
         kitchens = "fixed kitchen" if layouts == "fixed" and not any(spawn) else f"layouts {layouts}, spawn {spawn}"
         return f"cameras {run['cameras']}, {kitchens}, {run['tasks']} tasks x {run['episodes_per_task']}"
     if name in ("sim_bench", "sim_profile"):
-        return f"family {record.get('family', 'kitchen')}"
+        renderers = record.get("renderers", ["jax"])
+        side_by_side = f", renderers {' vs '.join(renderers)}" if renderers != ["jax"] else ""
+        return f"family {record.get('family', 'kitchen')}{side_by_side}"
     if name == "train_bench":
         return record["config"]
     return ""
@@ -55,6 +57,19 @@ def _sim(r: dict) -> list[str]:
                 f"{row['image_size']} px RGB-D)")  # fmt: skip
         if "cull_speedup" in row:
             line += f", culling {row['cull_speedup']:.2f}x"
+        renderers = row.get("renderers", {})
+        if len(renderers) > 1:
+            parts = []
+            for name, rr in renderers.items():
+                part = (f"{name} {rr['camera_frames_per_s']:,.0f} frames/s, "
+                        f"{rr['env_steps_per_s_with_rendering']:,.0f} env-steps/s with rendering, "
+                        f"first call {rr['first_call_s']:.0f} s")  # fmt: skip
+                agree = next((v for k, v in rr.items() if k.startswith("agreement_with_")), None)
+                if agree:
+                    part += (f", geom ids {_pct(agree['geom_id_agreement'])} the same, depth error median "
+                             f"{agree['depth_error_median_m'] * 1e3:.3f} mm")  # fmt: skip
+                parts.append(part)
+            line += "; " + "; ".join(parts)
         out.append(line)
     return out
 
