@@ -17,7 +17,7 @@ from pointmap_jax.sim.rerender import render_episode, scene_env
 from tests.sim.mujoco_reference import depth_and_geom_ids
 
 SIZE = 32
-TASKS = ("CloseDrawer", "OpenDrawer")
+TASKS = ("CloseDrawer", "OpenDrawer", "CloseDoubleDoor")
 
 
 @pytest.fixture(scope="module")
@@ -27,9 +27,9 @@ def env():
 
 @pytest.fixture(scope="module")
 def states(env):
-    """16 episodes' initial states (a batch through one jitted reset)."""
-    keys = jax.random.split(jax.random.key(7), 16)
-    return jax.jit(jax.vmap(env.reset))(keys, jnp.arange(16, dtype=jnp.int32) % len(TASKS))
+    """48 episodes' initial states, 16 per task (a batch through one jitted reset)."""
+    keys = jax.random.split(jax.random.key(7), 48)
+    return jax.jit(jax.vmap(env.reset))(keys, jnp.arange(48, dtype=jnp.int32) % len(TASKS))
 
 
 def _episode(states, i):
@@ -62,7 +62,7 @@ def test_an_episodes_model_is_its_layouts_own_model(env, states):
     """Every leaf of `env.model(state)` equals the MJX model compiled from the episode's layout alone, with the arm
     mount moved to the episode's (deviated) placement."""
     drawn = set()
-    for i in range(len(states.task)):
+    for i in range(16):
         state = _episode(states, i)
         k = int(state.layout)
         drawn.add(k)
@@ -88,20 +88,19 @@ def test_spawn_deviation_stays_in_range_around_the_anchor(env, states):
         make_env("CloseDrawer", spawn_deviation_m=(-0.1, 0.0))
 
 
-def test_spawn_deviation_keeps_the_double_cabinets_hinges_within_the_arms_reach():
+def test_spawn_deviation_keeps_the_double_cabinets_hinges_within_the_arms_reach(env, states):
     """Along the counter the deviation is RoboCasa365's, except for the double-door cabinet: both its hinges stay
     within ARM_DOOR_REACH_M of the mount (the expert closes each door from its outer side)."""
-    doors = make_env(
-        "CloseDoubleDoor", image_size=SIZE, layouts="seen", spawn_deviation_m=ROBOCASA365_SPAWN_DEVIATION_M
-    )
-    keys = jax.random.split(jax.random.key(3), 32)
-    states = jax.jit(jax.vmap(doors.reset))(keys, jnp.zeros(32, jnp.int32))
+    doors = np.asarray(states.task) == TASKS.index("CloseDoubleDoor")
+    states = jax.tree.map(lambda x: x[doors], states)
     mount_y = np.asarray(states.mount_pos)[:, 1]
-    specs = [doors.layout_specs[int(k)].layout for k in np.asarray(states.layout)]
+    specs = [env.layout_specs[int(k)].layout for k in np.asarray(states.layout)]
     centre = np.asarray([lay.double_cabinet_y for lay in specs])
     half = np.asarray([lay.double_cabinet_width / 2 for lay in specs])
     far_hinge = np.maximum(np.abs(centre - half - mount_y), np.abs(centre + half - mount_y))
     assert np.all(far_hinge <= kitchen.ARM_DOOR_REACH_M + 1e-5), far_hinge.max()
+    # the bound binds: RoboCasa365's full range would take a hinge of these cabinets past the reach
+    assert (half + ROBOCASA365_SPAWN_DEVIATION_M[0] > kitchen.ARM_DOOR_REACH_M + 0.05).any()
     along = np.abs(mount_y - centre)
     assert np.all(along <= ROBOCASA365_SPAWN_DEVIATION_M[0] + 1e-6) and along.max() > 0.02  # bounded, still varies
     assert kitchen.KitchenLayout().along_reach("sink") == np.inf  # elsewhere RoboCasa365's range applies

@@ -1,5 +1,6 @@
 """The Panda against Franka's DH kinematics (float64 numpy), and the 20 Hz EE-delta controller in MJX."""
 
+import dataclasses
 import math
 
 import jax
@@ -98,16 +99,21 @@ def test_posture_term_untwists_the_redundant_joints_in_place(model):
     target_pos, target_rot = data.site("panda_ee").xpos.copy(), data.site("panda_ee").xmat.reshape(3, 3).copy()
     mx = mjx.put_model(model)
 
-    def settle(cfg):
-        solve = jax.jit(lambda d: solve_ik(mx, d, arm, jnp.asarray(target_pos), jnp.asarray(target_rot), cfg))
-        dx = mjx.put_data(model, data)
-        for _ in range(25):
-            dx = dx.replace(qpos=dx.qpos.at[:7].set(solve(mjx.kinematics(mx, dx))))
-        return np.asarray(dx.qpos[:7], np.float64)
+    @jax.jit
+    def settle(dx, posture_gain):
+        """25 IK solves, each from the kinematics of the last one's joints, in one program (the gain traced)."""
+        cfg = dataclasses.replace(ControllerConfig(), posture_gain=posture_gain)
+
+        def step(_, dx):
+            dx = mjx.kinematics(mx, dx)
+            q = solve_ik(mx, dx, arm, jnp.asarray(target_pos), jnp.asarray(target_rot), cfg)
+            return dx.replace(qpos=dx.qpos.at[:7].set(q))
+
+        return jax.lax.fori_loop(0, 25, step, dx).qpos[:7]
 
     twist = lambda q: np.linalg.norm(q - np.asarray(RESET_QPOS))
-    for cfg in (ControllerConfig(), ControllerConfig(posture_gain=0.0)):
-        q = settle(cfg)
+    for gain in (ControllerConfig().posture_gain, 0.0):
+        q = np.asarray(settle(mjx.put_data(model, data), jnp.float32(gain)), np.float64)
         check = mujoco.MjData(model)
         check.qpos[:7] = q
         mujoco.mj_kinematics(model, check)
@@ -115,7 +121,7 @@ def test_posture_term_untwists_the_redundant_joints_in_place(model):
         rot_err = np.linalg.norm(np.asarray(geo.mat_to_axis_angle(
             jnp.asarray(target_rot @ check.site("panda_ee").xmat.reshape(3, 3).T, jnp.float32))))  # fmt: skip
         assert rot_err < np.deg2rad(1.0)
-        if cfg.posture_gain:
+        if gain:
             assert twist(q) < 0.8 * twist(twisted), (twist(q), twist(twisted))
         else:
             assert twist(q) > 0.95 * twist(twisted), (twist(q), twist(twisted))
