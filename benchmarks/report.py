@@ -67,7 +67,7 @@ def _sim(r: dict) -> list[str]:
                 agree = next((v for k, v in rr.items() if k.startswith("agreement_with_")), None)
                 if agree:
                     part += (f", geom ids {_pct(agree['geom_id_agreement'])} the same, depth error median "
-                             f"{agree['depth_error_median_m'] * 1e3:.3f} mm")  # fmt: skip
+                             f"{agree['depth_error_median_m'] * 1e3:.2g} mm")  # fmt: skip
                 parts.append(part)
             line += "; " + "; ".join(parts)
         out.append(line)
