@@ -67,8 +67,11 @@ class WarpCameras:
                 "renderer='mjwarp' needs warp-lang (MuJoCo Warp's kernels): pip install 'pointmap_jax[mjwarp]' "
                 "(warp-lang==1.18.0, the version mujoco-mjx 3.17 pins), or use renderer='jax'."
             )
+        import warp
         from mujoco import mjx
 
+        # no device banner and no per-module load lines in every process's logs (warnings and errors still show)
+        warp.config.quiet, warp.config.log_level = True, warp.LOG_WARNING
         if (model.light_bodyid != 0).any():
             raise ValueError("WarpCameras: lights must be fixed in the world (their poses are computed once).")
         self.model, self.image_size, self.cameras = model, image_size, tuple(cameras)
