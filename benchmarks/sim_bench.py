@@ -7,7 +7,8 @@ Steps and renders are timed separately (each jitted and vmapped over the batch, 
 after warm-up, block_until_ready). With `--cull` the renderer culls geoms per pixel tile, and the unculled
 render of the same states is timed in the same run for the ratio. With several `--renderer`s every one renders
 the same states in the same run: its frames/s, env-steps/s with rendering, compile time (the first call) and the
-device's peak memory after it (JAX's allocator; MuJoCo Warp's own buffers are not in it), and each renderer's
+device's peak memory after it (JAX's allocator, a running peak over the process, so a later renderer's includes
+an earlier one's; MuJoCo Warp's own buffers are not in it), and each renderer's
 agreement with the first one (geom ids and depth on the same pixels). Tasks: every task of one kitchen family
 (`--family`), mixed in the batch.
 """
@@ -77,7 +78,7 @@ def main() -> None:
         return jax.lax.scan(body, state, actions)[0].data.qpos
 
     # RGB and depth both returned: XLA drops whatever a program does not return (the shading, with depth alone)
-    views = {name: env if name == "jax" else env.with_renderer(name) for name in args.renderer}
+    views = {name: env.with_renderer(name) for name in args.renderer}
     observes = {name: jax.jit(lambda s, v=view: frames(jax.vmap(v.observe)(s))) for name, view in views.items()}
     segmented = {
         name: jax.jit(jax.vmap(lambda s, v=view: v.observe(s, segmentation=True))) for name, view in views.items()

@@ -147,7 +147,8 @@ class WarpCameras:
         seg_adr = warp_ctx.seg_adr.numpy()
         pixels = size * size
         rgb, depth, geom = [], [], []
-        for c in range(len(self.cameras)):
+        # the context lists its active cameras in model order: each of ours at its rank among them
+        for c in np.searchsorted(np.sort(self.camera_ids), self.camera_ids):
             packed = packed_rgb[:, rgb_adr[c] : rgb_adr[c] + pixels].reshape(nworld, size, size)
             # uint32 0xAARRGGBB per pixel
             channels = [(packed >> shift) & 0xFF for shift in (16, 8, 0)]
