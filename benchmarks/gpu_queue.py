@@ -88,7 +88,11 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                 "--renderer", "jax", "mjwarp"), 200, requires="warp"),
         Stage("model", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown", "--attention",
                         "cudnn", "--repeats", "5"), 200),
-        Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32",
+        # the batch-1 latency with the default attention, beside the cuDNN one (47 vs 36 ms without geometry at 5bf6970
+        # vs 2026-12-12: which of the attention or the code since then costs the 11 ms)
+        Stage("model_einsum", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown",
+                               "--skip-train", "--repeats", "5"), 120),
+        Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32", "16", "8",
                              "--steps", "20"), 150),
         experts[0], experts_varied, experts[1],
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
@@ -97,7 +101,7 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                               str(state / "collect_h50")), 300),
         Stage("eval_model", ("benchmarks.eval_model_bench", "--episodes", "50"), 300),
         Stage("train_plucker_depth", ("benchmarks.train_bench", "--config", "pi05_kitchen_plucker_depth",
-                                      "--batch", "32", "--steps", "20"), 150),
+                                      "--batch", "32", "16", "8", "--steps", "20"), 150),
     ]  # fmt: skip
 
 
@@ -119,7 +123,7 @@ def run_stage(stage: Stage, entry: dict, left_s: float, state: pathlib.Path, pyt
     """Runs one stage under `left_s` seconds and updates its `entry` (status, attempts, wall time, exit code)."""
     argv = [python, "-m", *stage.argv]
     if stage.resumable:
-        argv += ["--budget-s", f"{left_s:.0f}"]
+        argv += ["--budget-s", f"{left_s - 30:.0f}"]  # its start-up and the stop's last writes inside left_s
     env = os.environ | {"BENCH_RESULTS_DIR": str(state / "records"), "PYTHONUNBUFFERED": "1"}
     log_path = state / "logs" / f"{stage.name}.log"
     print(f"[gpu_queue] {stage.name}: {' '.join(stage.argv)} (budget {left_s:.0f} s)", flush=True)

@@ -74,6 +74,9 @@ fi
 export PYTHONUNBUFFERED=1
 # One compilation cache for every stage and call on this machine: a stage run again loads its programs.
 export POINTMAP_CACHE=${POINTMAP_CACHE:-/tmp/pointmap_cache}
+# JAX takes 75% of the GPU's memory by default; the full-size pi0.5 + pointmap training step at batch 32 needs
+# about 70 GB of the H100's 80 (the machine runs nothing else)
+export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.95}
 
 "$PY" - <<'EOF' || exit 2
 import importlib.metadata as md, os, jax

@@ -100,9 +100,10 @@ def collect(
     """Collects `episodes_per_task` successful expert demos of every task into the dataset at `out`; returns
     the collection summary (also written to OUT/collection.json). `workers`: processes encoding the episodes
     (PNG, zlib) while the device simulates and renders the next ones (default: one per spare CPU core).
-    `deadline` (a `time.monotonic()` time): past it, no new batch starts; the episodes staged so far are kept and
-    `OutOfTime` is raised (the same call resumes the collection). `renderer`: what draws the frames ("jax" or
-    "mjwarp", `sim.env.make_env`), recorded in every episode's scene so that it re-renders exactly."""
+    `deadline` (a `time.monotonic()` time): no batch starts that would end past it (judged by the last batch's
+    wall time); the episodes staged so far are kept and `OutOfTime` is raised (the same call resumes the
+    collection). `renderer`: what draws the frames ("jax" or "mjwarp", `sim.env.make_env`), recorded in every
+    episode's scene so that it re-renders exactly."""
     if renderer not in RENDERERS:
         raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}.")
     if not tasks:
@@ -138,6 +139,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
         families.setdefault(TASKS[t].family, []).append(t)
     bar = progress_bar(total=len(tasks) * episodes_per_task, enabled=progress, desc="collect")
     bar.update(sum(min(n, episodes_per_task) for n in successes.values()))
+    last_batch_s = 0.0
     for family_tasks in families.values():
         env = _env(tuple(family_tasks), camera_jitter, image_size, layouts, spawn_deviation_m)
         reset, advance = _reset(env), chunk_program(env, CHUNK_STEPS)
@@ -150,12 +152,14 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 queue += [t] * max(0, min(need, budget))
             if not queue:
                 break
-            if deadline is not None and time.monotonic() > deadline:
+            # stop when the next batch would end past the deadline (it takes about as long as the last one)
+            if deadline is not None and time.monotonic() + last_batch_s > deadline:
                 bar.close()
                 raise OutOfTime(
                     f"collection stopped at its deadline with {sum(successes.values())} of "
                     f"{len(tasks) * episodes_per_task} demos staged in {out}; run it again to resume"
                 )
+            batch_began = time.monotonic()
             queue = queue[:family_batch]
             queue += [queue[-1]] * (family_batch - len(queue))  # one compiled batch shape; extra copies are discarded
             episode_seeds, used = [], {}
@@ -208,6 +212,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 bar.update(1)
             for t, k in used.items():
                 attempts[t] = attempts.get(t, 0) + k
+            last_batch_s = time.monotonic() - batch_began
             wall_s = earlier_wall_s + time.perf_counter() - start
             progress_path.write_text(json.dumps({"attempts": attempts, "wall_s": wall_s}))
             log.info("%s: %d demos of %d, %.0f s", "/".join(family_tasks), sum(successes.values()),
