@@ -90,9 +90,14 @@ class KitchenLayout:
     coffee_y: float = 1.35
 
     def anchor(self, fixture: str) -> tuple[float, float]:
-        """World (x, y) of the arm mount for a task whose target is `fixture`."""
+        """World (x, y) of the arm mount for a task whose target is `fixture`. "microwave" (its door and keypad)
+        faces the cooktop's centre; "microwave_cavity" (something carried into it) faces the cavity, which the
+        keypad moves 0.10 m towards the counter beside the cooktop: from the cooktop's centre, an object on that
+        counter lay 0.78-0.85 m from the mount with RoboCasa365's spawn deviation away from it, beyond what the
+        fixed-base arm grasps top-down (half of those episodes failed; every one nearer succeeded)."""
         ys = {
             "sink": self.sink_y, "cooktop": self.cooktop_y, "microwave": self.cooktop_y,
+            "microwave_cavity": self.cooktop_y + fx.MICROWAVE["keypad"] / 2,
             "single_cabinet": self.single_cabinet_y, "double_cabinet": self.double_cabinet_y, "coffee": self.coffee_y,
         }  # fmt: skip
         if fixture == "drawer":

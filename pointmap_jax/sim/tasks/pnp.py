@@ -295,7 +295,7 @@ for name, template, anchor, horizon, init, success, expert in (
      _counter_to_sink_init, _counter_to_sink_success, _pnp_counter_to_sink),
     ("PnPSinkToCounter", "pick the {obj} from the sink and place it on the plate located on the counter", "sink", 500,
      _sink_to_counter_init, _sink_to_counter_success, _to_receptacle("plate", fx.SINK_BOTTOM_Z)),
-    ("PnPCounterToMicrowave", "pick the {obj} from the counter and place it in the microwave", "microwave", 600,
+    ("PnPCounterToMicrowave", "pick the {obj} from the counter and place it in the microwave", "microwave_cavity", 600,
      _counter_to_microwave_init, _counter_to_microwave_success, _pnp_counter_to_microwave),
     ("PnPMicrowaveToCounter", "pick the {obj} from the microwave and place it on plate located on the counter",
      "microwave", 500, _microwave_to_counter_init, _microwave_to_counter_success, _pnp_microwave_to_counter),
