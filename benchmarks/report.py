@@ -35,7 +35,10 @@ def _variant(record: dict) -> str:
         spawn = record.get("spawn_deviation_m") or [0.0, 0.0]
         layouts = record.get("layouts", "fixed")
         kitchens = "fixed kitchen" if layouts == "fixed" and not any(spawn) else f"layouts {layouts}, spawn {spawn}"
-        return f"cameras {run['cameras']}, {kitchens}, {run['tasks']} tasks x {run['episodes_per_task']}"
+        # a subset of the tasks is its own variant: a later record of other tasks does not supersede it
+        tasks = run["summary"]["tasks"]
+        named = f" ({', '.join(tasks)})" if len(tasks) <= 4 else ""
+        return f"cameras {run['cameras']}, {kitchens}, {run['tasks']} tasks{named} x {run['episodes_per_task']}"
     if name in ("sim_bench", "sim_profile"):
         renderers = record.get("renderers", ["jax"])
         side_by_side = f", renderers {' vs '.join(renderers)}" if renderers != ["jax"] else ""
