@@ -88,8 +88,7 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                 "--renderer", "jax", "mjwarp"), 200, requires="warp"),
         Stage("model", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown", "--attention",
                         "cudnn", "--repeats", "5"), 200),
-        # the batch-1 latency with the default attention, beside the cuDNN one (47 vs 36 ms without geometry at 5bf6970
-        # vs 2026-12-12: which of the attention or the code since then costs the 11 ms)
+        # the batch-1 latency with the default (einsum) attention, to set beside the cuDNN stage's from the same machine
         Stage("model_einsum", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown",
                                "--skip-train", "--repeats", "5"), 120),
         Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32", "16", "8",
