@@ -255,7 +255,8 @@ def _train(study: Study, arm, out: pathlib.Path, stages: Stages, budget: Budget)
     reached = _latest_step(config.run_dir)
     done = reached == config.num_train_steps
     (out / "training").mkdir(exist_ok=True)
-    shutil.copy(config.run_dir / "metrics.jsonl", out / "training" / f"{arm.name}.jsonl")
+    if (metrics := config.run_dir / "metrics.jsonl").exists():  # absent when it stopped before its first log step
+        shutil.copy(metrics, out / "training" / f"{arm.name}.jsonl")
     checkpoint = str(config.run_dir.relative_to(out) / str(reached))
     stages.record(stage, time.monotonic() - start, done, config=arm.config, step=reached,
                   num_train_steps=config.num_train_steps, checkpoint=checkpoint)  # fmt: skip
@@ -349,14 +350,17 @@ def summarize(episodes: list[dict], tasks: typing.Sequence[str]) -> dict:
 
 
 def _scene_check(out: pathlib.Path, episodes: list[dict]) -> dict:
-    """The demos' and the evaluation's episode seeds, and how many reset keys they share (must be 0)."""
+    """The demos' and the evaluation's episode seeds, and how many reset keys they share (must be 0); the demo
+    side is None when DIR/data is absent."""
     import jax
 
     from pointmap_jax.data.dataset import DemoDataset
     from pointmap_jax.sim import seeds
 
-    demo_seeds = sorted({tuple(e["seed"]) for e in DemoDataset(out / "data", horizon=1).episodes})
     eval_seeds = sorted({tuple(e["seed"]) for e in episodes})
+    if not (out / "data").exists():  # a study's results copied without its demos (e.g. from a GPU machine)
+        return {"demo_seeds": None, "eval_seeds": [list(s) for s in eval_seeds], "shared_reset_keys": None}
+    demo_seeds = sorted({tuple(e["seed"]) for e in DemoDataset(out / "data", horizon=1).episodes})
 
     def key_data(seed) -> tuple:
         stream, s, task_index, index = seed
@@ -499,10 +503,11 @@ def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
     lines += ["", "Training:", "", "| arm | config | steps | final loss |", "| --- | --- | ---: | ---: |"]
     for name, t in results["training"].items():
         lines.append(f"| {name} | `{t['config']}` | {t['steps']} | {t['final_loss']:.4f} |")
-    lines += ["", f"Scenes: {len(scenes['demo_seeds'])} demos (collection key stream) and "
-              f"{len(scenes['eval_seeds'])} evaluation scenes (evaluation key stream, held-out styles "
-              f"`{study.eval_style}` and object instances `{study.eval_instances}`); shared reset keys: "
-              f"{scenes['shared_reset_keys']}.", "", "Wall time per stage:", "", "| stage | wall (s) | runs |",
+    demos = ("the demos not in this directory (not checked)" if scenes["demo_seeds"] is None
+             else f"{len(scenes['demo_seeds'])} demos (collection key stream)")  # fmt: skip
+    lines += ["", f"Scenes: {demos} and {len(scenes['eval_seeds'])} evaluation scenes (evaluation key stream, "
+              f"held-out styles `{study.eval_style}` and object instances `{study.eval_instances}`); shared reset "
+              f"keys: {scenes['shared_reset_keys']}.", "", "Wall time per stage:", "", "| stage | wall (s) | runs |",
               "| --- | ---: | ---: |"]  # fmt: skip
     order = ["collect", "stats", *[f"train/{a.name}" for a in study.arms],
              *[f"eval/{p}/{q}" for p, q in _eval_units(study)], "report"]  # fmt: skip
