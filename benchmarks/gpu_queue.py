@@ -16,7 +16,7 @@ the study's report (everything small; no data or checkpoints) and `OUT/queue.jso
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
 two issues' goals; the two renderers side by side once warp-lang is staged), then the expert tables under fixed
 cameras, in varied kitchens and under randomized cameras (about 5-7 minutes each; the objects family is too slow
-for the CPU), then the GPU study (about 25 minutes in
+for the CPU), then the GPU study (about 40 minutes in
 resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size
 closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command

@@ -115,8 +115,9 @@ def gpu_doors_drawers() -> Study:
 
     Command: `python -m pointmap_jax.tools.study gpu_doors_drawers --out runs/gpu_doors_drawers --budget-s 540`,
     repeated until it exits 0 (each call stops cleanly inside its budget; the next resumes; `scripts/gpu_run.sh`
-    does this as its study stage). Hardware: one H100 80 GB; sized to fit one ~25-minute lease (an estimate: not
-    yet run on a GPU). `--dry` runs a tiny version of it on any machine.
+    does this as its study stage). Hardware: one H100 80 GB or H200; about 40 minutes of GPU time in five calls on
+    one warm machine (measured on an H200, 2026-12-21: collection 548 s, one arm's training 331 s, one evaluation
+    unit about 57 s). `--dry` runs a tiny version of it on any machine.
     """
     gpu = (("data.loader_threads", 16),)
     arms = (
