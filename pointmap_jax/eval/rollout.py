@@ -37,7 +37,7 @@ from pointmap_jax.progress import bar as progress_bar
 from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import RENDERERS, KitchenEnv, make_env
-from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
+from pointmap_jax.sim.rollout import POLICY_KINDS, batched_reset, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
 
 CAMERA_PROTOCOLS = {"fixed": "none", "randomized": "low", "randomized_high": "high", "randomized_extreme": "extreme",
@@ -87,7 +87,7 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
         ]
     keys = jnp.concatenate(keys)
     jitter = jnp.asarray(rig.JITTER[CAMERA_PROTOCOLS[config.cameras]], jnp.float32)
-    state = _batched_reset(env)(keys, jnp.asarray(task_ids, jnp.int32), jitter)
+    state = batched_reset(env)(keys, jnp.asarray(task_ids, jnp.int32), jitter)
     if config.cameras == "unseen":
         unseen = jnp.stack([jnp.asarray(rig.unseen_pose(name)) for name in rig.THIRD_PERSON])
         state = state.replace(camera_poses=jnp.broadcast_to(unseen, state.camera_poses.shape))
@@ -100,14 +100,6 @@ def _reset_batch(env: KitchenEnv, config: EvalConfig, family_tasks: list[str]):
 @functools.lru_cache(maxsize=8)
 def _batched_observe(env: KitchenEnv):
     return jax.jit(jax.vmap(env.observe))
-
-
-@functools.lru_cache(maxsize=8)
-def _batched_reset(env: KitchenEnv):
-    """jit(keys [B], tasks [B], jitter [2] = (pos std m, rot std deg)) -> states: the jitter is traced, so every
-    camera protocol of a sweep shares one compiled reset."""
-    return jax.jit(jax.vmap(lambda key, task, jitter: env.reset(key, task, camera_jitter=(jitter[0], jitter[1])),
-                            in_axes=(0, 0, None)))  # fmt: skip
 
 
 def model_observation(env: KitchenEnv, obs: dict, i: int, ablate: str = "none") -> dict:

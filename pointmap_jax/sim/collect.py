@@ -36,7 +36,7 @@ from pointmap_jax.sim import cameras as rig
 from pointmap_jax.sim import seeds
 from pointmap_jax.sim.env import RENDERERS, KitchenEnv, make_env
 from pointmap_jax.sim.rerender import jittered_poses, render_episode, scene_env
-from pointmap_jax.sim.rollout import POLICY_KINDS, chunk_program, initial_experts
+from pointmap_jax.sim.rollout import POLICY_KINDS, batched_reset, chunk_program, initial_experts
 from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
@@ -51,11 +51,6 @@ def _env(
 ) -> KitchenEnv:  # fmt: skip
     return make_env(tasks, camera_jitter=jitter, image_size=image_size, style="seen", instances="A", layouts=layouts,
                     spawn_deviation_m=spawn_deviation_m)  # fmt: skip
-
-
-@functools.lru_cache(maxsize=4)
-def _reset(env: KitchenEnv):
-    return jax.jit(jax.vmap(env.reset))
 
 
 def _scene(env: KitchenEnv, state, i: int, renderer: str) -> dict:
@@ -142,7 +137,8 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
     last_batch_s = 0.0
     for family_tasks in families.values():
         env = _env(tuple(family_tasks), camera_jitter, image_size, layouts, spawn_deviation_m)
-        reset, advance = _reset(env), chunk_program(env, CHUNK_STEPS)
+        reset, advance = batched_reset(env), chunk_program(env, CHUNK_STEPS)
+        jitter = jnp.asarray(rig.JITTER[camera_jitter], jnp.float32)
         family_batch = min(batch, sum(episodes_per_task - successes[t] for t in family_tasks))  # one compiled shape
         while True:
             queue = []
@@ -168,7 +164,7 @@ def _collect(writer, tasks, episodes_per_task, camera_jitter, out, image_size, b
                 used[t] = used.get(t, 0) + 1
                 episode_seeds.append((t, k))
             keys = jnp.stack([seeds.episode_key("collect", seed, t, k) for t, k in episode_seeds])
-            state = reset(keys, jnp.asarray([env.tasks.index(t) for t in queue], jnp.int32))
+            state = reset(keys, jnp.asarray([env.tasks.index(t) for t in queue], jnp.int32), jitter)
             # the evaluator's rollout program with the experts acting: each env stops at its first success or
             # its task's horizon, and every step's starting state and action are recorded
             ex, succeeded = initial_experts(family_batch), jnp.zeros(family_batch, bool)

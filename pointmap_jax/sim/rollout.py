@@ -30,6 +30,15 @@ def initial_experts(batch: int) -> ExpertState:
 
 
 @functools.lru_cache(maxsize=8)
+def batched_reset(env: KitchenEnv):
+    """jit(keys [B], tasks [B] int32, jitter [2] = (camera pos std m, rot std deg)) -> states [B]. The jitter is
+    traced (the same draws as the named level's), so every camera protocol of an evaluation sweep shares one
+    compiled reset; the collector resets through it too."""
+    return jax.jit(jax.vmap(lambda key, task, jitter: env.reset(key, task, camera_jitter=(jitter[0], jitter[1])),
+                            in_axes=(0, 0, None)))  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
 def chunk_program(env: KitchenEnv, steps: int):
     """jit(state, expert, succeeded [B], steps_taken [B], horizon [B], chunk [B, E, 7], key, kind) ->
     (state, expert, succeeded, steps_taken, trace, headroom [B]) after E = `steps` control steps.

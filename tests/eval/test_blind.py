@@ -8,7 +8,7 @@ from pointmap_jax.eval import rollout
 
 # The evaluation programs of tests/eval/test_eval.py (same tasks, image size, episodes, chunk): compiled once.
 XDIST_GROUP = "kitchen_small"
-CONFIG = dict(tasks=("CloseDrawer", "TurnOnMicrowave"), episodes=2, image_size=32, max_steps=50, execute_steps=25)
+CONFIG = dict(tasks=("CloseDrawer", "TurnOnMicrowave"), episodes=1, image_size=32, max_steps=50, execute_steps=25)
 TARGET = np.asarray([0.55, -0.10, 0.35])  # base frame, m: a reachable point in front of the robot
 
 
@@ -43,7 +43,7 @@ def test_a_state_reader_is_unchanged_blind_and_an_image_reader_is_not():
     seen, seen_spy = _run(reads_images=False, ablate="none")
     blind, blind_spy = _run(reads_images=False, ablate="images")
     assert _outcomes(seen) == _outcomes(blind) and all(e["ablate"] == "images" for e in blind)
-    assert len(seen_spy.requests) == len(blind_spy.requests) > 4
+    assert len(seen_spy.requests) == len(blind_spy.requests) > len(seen)  # a second chunk too
     for a, b in zip(seen_spy.requests, blind_spy.requests, strict=True):
         # the scene ran exactly as with the cameras on: the same robot state at every request
         np.testing.assert_array_equal(a["state"], b["state"])

@@ -15,10 +15,10 @@ from pointmap_jax.sim.kitchen import MAX_CONTACT_POINTS
 from tests import wandb_offline
 
 # The tiny study (tests/tools/test_study.py) evaluates the same tasks, size, batch and chunk length: in one
-# worker the evaluation programs compile once.
+# worker the evaluation programs compile once. One episode per task (a batch of 2) keeps the rollouts short.
 XDIST_GROUP = "kitchen_small"
 TASKS = "CloseDrawer,TurnOnMicrowave"
-COMMON = ["--tasks", TASKS, "--episodes", "2", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
+COMMON = ["--tasks", TASKS, "--episodes", "1", "--image-size", "32", "--max-steps", "50", "--execute-steps", "25"]
 
 
 def _run(tmp_path, *args):
@@ -33,13 +33,13 @@ def test_expert_succeeds_and_zero_action_fails(tmp_path):
                                    "--wandb-mode", "offline")  # fmt: skip
     assert summary["tasks"]["CloseDrawer"]["success_rate"] == 1.0
     assert summary["tasks"]["TurnOnMicrowave"]["success_rate"] == 1.0
-    assert len(results["episodes"]) == 4 and all(ep["success"] for ep in results["episodes"])
+    assert len(results["episodes"]) == 2 and all(ep["success"] for ep in results["episodes"])
     for ep in results["episodes"]:
         assert 0 < ep["steps"] <= 50 and ep["cameras"] == "fixed" and ep["seed"][0] == "eval"
         assert set(ep["camera_poses"]) == {"agentview_left", "agentview_right"}
         # the fixtures kitchen keeps MAX_CONTACT_POINTS[False] contacts per condim group; the experts never fill one
         assert 0 < ep["contact_headroom"] <= MAX_CONTACT_POINTS[False]
-    assert "| Drawers / CloseDrawer | 2 | 100.0 |" in table
+    assert "| Drawers / CloseDrawer | 1 | 100.0 |" in table
     _check_video(results["episodes"])
     _check_wandb(tmp_path / "expert" / "out")
     summary, results, _ = _run(tmp_path / "zero", "--policy", "zero")
@@ -65,17 +65,17 @@ def _check_video(episodes):
     assert sorted(ep["task"] for ep in videos) == sorted(TASKS.split(",")) and all(ep["seed"][3] == 0 for ep in videos)
     tasks = TASKS.split(",")
     env = rollout._env(tuple(tasks), 32, "unseen", "B")
-    # The evaluation's own batch (every task's 2 episodes, in its order) through its own compiled reset and
+    # The evaluation's own batch (every task's episode, in its order) through its own compiled reset and
     # observe (cached per env and shape): a batch of one would compile both again, for longer than the rollout.
-    keys = jnp.concatenate([seeds.episode_keys("eval", 0, task, range(2)) for task in tasks])
-    task_ids = jnp.asarray([env.tasks.index(task) for task in tasks for _ in range(2)], jnp.int32)
-    obs = rollout._batched_observe(env)(rollout._batched_reset(env)(keys, task_ids, jnp.zeros(2)))
+    keys = jnp.concatenate([seeds.episode_keys("eval", 0, task, range(1)) for task in tasks])
+    task_ids = jnp.asarray([env.tasks.index(task) for task in tasks], jnp.int32)
+    obs = rollout._batched_observe(env)(rollout.batched_reset(env)(keys, task_ids, jnp.zeros(2)))
     for ep in videos:
         reader = imageio_ffmpeg.read_frames(ep["video"])
         meta = next(reader)
         frames = [np.frombuffer(f, np.uint8).reshape(64, 96, 3) for f in reader]
         assert meta["size"] == (96, 64) and len(frames) == ep["steps"] + 1
-        i = 2 * tasks.index(ep["task"])  # the task's episode 0
+        i = tasks.index(ep["task"])  # the task's episode 0
         top = np.concatenate([np.asarray(obs["images"][c][i]) for c in env.cameras], axis=1)
         assert np.abs(frames[0][:32].astype(float) - top).mean() < 12
         assert frames[0][32:].max() > 0  # the pointmap row is drawn
@@ -83,7 +83,7 @@ def _check_video(episodes):
 
 def test_trained_checkpoint_is_evaluated(tmp_path, debug_checkpoint):
     summary, results, _ = _run(tmp_path, "debug_pointmap", "--checkpoint", str(debug_checkpoint))
-    assert summary["num_tasks"] == 2 and len(results["episodes"]) == 4
+    assert summary["num_tasks"] == 2 and len(results["episodes"]) == 2
     assert all(0 < ep["steps"] <= 50 for ep in results["episodes"])
 
 
@@ -95,7 +95,7 @@ def test_smolvla_pointmap_checkpoint_trains_and_is_evaluated(tmp_path):
 
     config = train_two_steps(None, tmp_path, "t", name="debug_smolvla_pointmap", image_size=32)
     summary, results, _ = _run(tmp_path, "debug_smolvla_pointmap", "--checkpoint", str(config.run_dir / "2"))
-    assert summary["num_tasks"] == 2 and len(results["episodes"]) == 4
+    assert summary["num_tasks"] == 2 and len(results["episodes"]) == 2
     assert all(0 < ep["steps"] <= 50 for ep in results["episodes"])
 
 

@@ -33,7 +33,7 @@ def states(env):
     """Two kitchens of different tasks and palettes, cameras at `low` jitter draws."""
     keys = jax.random.split(jax.random.key(11), 2)
     jitter = np.asarray(rig.JITTER["low"], np.float32)
-    return rollout._batched_reset(env)(keys, np.arange(2, dtype=np.int32), jitter)
+    return rollout.batched_reset(env)(keys, np.arange(2, dtype=np.int32), jitter)
 
 
 def _views(view, states):
@@ -83,7 +83,8 @@ def test_an_evaluation_runs_the_same_physics_and_sees_the_same_depth():
     warp_episodes, warp_requests = _requests("mjwarp")
     outcomes = lambda eps: [(e["task"], e["seed"], e["success"], e["steps"]) for e in eps]
     assert outcomes(jax_episodes) == outcomes(warp_episodes)
-    assert all(e["renderer"] == "mjwarp" for e in warp_episodes) and len(warp_requests) == len(jax_requests) > 4
+    assert all(e["renderer"] == "mjwarp" for e in warp_episodes)
+    assert len(warp_requests) == len(jax_requests) > len(jax_episodes)  # a second chunk too
     for a, b in zip(jax_requests, warp_requests, strict=True):
         np.testing.assert_array_equal(a["state"], b["state"])
         for cam, view in b["cameras"].items():

@@ -23,7 +23,7 @@ XDIST_GROUP = "kitchen_small"
 TINY = Study(
     name="tiny",
     demos=CollectRecipe(("CloseDrawer", "TurnOnMicrowave"), episodes_per_task=1, camera_jitter="low", image_size=32),
-    arms=(Arm("rgb", "micro_kitchen_rgb", _TRAIN),), protocols=("fixed", "unseen"), episodes=2, execute_steps=25,
+    arms=(Arm("rgb", "micro_kitchen_rgb", _TRAIN),), protocols=("fixed", "unseen"), episodes=1, execute_steps=25,
     baselines=("zero", "expert"), baseline_protocols=("fixed",), collect_batch=2, max_steps=10,
 )  # fmt: skip
 
@@ -40,7 +40,7 @@ def test_study_runs_end_to_end_and_reports(uninterrupted):
     results = json.loads((out / "results.json").read_text())
     assert results["policies"] == ["rgb", "rgb_blind", "zero", "expert"]
     assert results["tasks"] == ["CloseDrawer", "TurnOnMicrowave"]
-    # every (policy, protocol) unit: 2 episodes per task; the baselines and the blind control only where the study
+    # every (policy, protocol) unit: 1 episode per task; the baselines and the blind control only where the study
     # runs them
     units = {(e["policy"], e["protocol"]) for e in results["episodes"]}
     assert units == {
@@ -50,7 +50,7 @@ def test_study_runs_end_to_end_and_reports(uninterrupted):
         ("zero", "fixed"),
         ("expert", "fixed"),
     }
-    assert len(results["episodes"]) == 20 and all(0 < e["steps"] <= 10 for e in results["episodes"])
+    assert len(results["episodes"]) == 10 and all(0 < e["steps"] <= 10 for e in results["episodes"])
     assert {e["ablate"] for e in results["episodes"] if e["policy"] == "rgb_blind"} == {"images"}
     assert {e["ablate"] for e in results["episodes"] if e["policy"] == "rgb"} == {"none"}
     # the vision check compares the arm with its blind self, in words
@@ -58,16 +58,16 @@ def test_study_runs_end_to_end_and_reports(uninterrupted):
     rgb, blind = (results["summary"][p]["fixed"]["average"]["success_rate"] for p in ("rgb", "rgb_blind"))
     assert (vision["success_rate"], vision["blind"]) == (rgb, blind) and vision["verdict"]
     zero, expert = results["summary"]["zero"]["fixed"]["average"], results["summary"]["expert"]["fixed"]["average"]
-    assert zero["success_rate"] == 0.0 and zero["ci95"] == pytest.approx(list(tables.wilson_interval(0, 4)))
-    assert expert["episodes"] == 4 and set(results["summary"]["expert"]["fixed"]["tasks"]) == set(TINY.tasks)
+    assert zero["success_rate"] == 0.0 and zero["ci95"] == pytest.approx(list(tables.wilson_interval(0, 2)))
+    assert expert["episodes"] == 2 and set(results["summary"]["expert"]["fixed"]["tasks"]) == set(TINY.tasks)
     # evaluation scenes come from their own key stream: none is a demo's
     scenes = results["scenes"]
     assert len(scenes["demo_seeds"]) == 2 and {tuple(s[:1]) for s in scenes["demo_seeds"]} == {("collect",)}
-    assert len(scenes["eval_seeds"]) == 4 and {tuple(s[:1]) for s in scenes["eval_seeds"]} == {("eval",)}
+    assert len(scenes["eval_seeds"]) == 2 and {tuple(s[:1]) for s in scenes["eval_seeds"]} == {("eval",)}
     assert scenes["shared_reset_keys"] == 0
     assert results["training"]["rgb"]["steps"] == 4
     table = (out / "results.md").read_text()
-    assert "| zero | 0.0 [0, 49] | - |" in table and "| train/rgb |" in table and "| **total** |" in table
+    assert "| zero | 0.0 [0, 66] | - |" in table and "| train/rgb |" in table and "| **total** |" in table
     assert "Vision check" in table and "`rgb`, fixed cameras" in table
     for name in ("results.png", "training.png", "results_shift.png"):
         image = np.asarray(Image.open(out / name).convert("L"))
