@@ -503,11 +503,12 @@ def _markdown(study: Study, results: dict, stage_records: list[dict]) -> str:
     lines += ["", "Training:", "", "| arm | config | steps | final loss |", "| --- | --- | ---: | ---: |"]
     for name, t in results["training"].items():
         lines.append(f"| {name} | `{t['config']}` | {t['steps']} | {t['final_loss']:.4f} |")
-    demos = ("the demos not in this directory (not checked)" if scenes["demo_seeds"] is None
-             else f"{len(scenes['demo_seeds'])} demos (collection key stream)")  # fmt: skip
+    checked = scenes["demo_seeds"] is not None
+    demos = f"{len(scenes['demo_seeds'])} demos (collection key stream)" if checked else "the demos (not in DIR/data)"
+    shared = scenes["shared_reset_keys"] if checked else "not checked"
     lines += ["", f"Scenes: {demos} and {len(scenes['eval_seeds'])} evaluation scenes (evaluation key stream, "
               f"held-out styles `{study.eval_style}` and object instances `{study.eval_instances}`); shared reset "
-              f"keys: {scenes['shared_reset_keys']}.", "", "Wall time per stage:", "", "| stage | wall (s) | runs |",
+              f"keys: {shared}.", "", "Wall time per stage:", "", "| stage | wall (s) | runs |",
               "| --- | ---: | ---: |"]  # fmt: skip
     order = ["collect", "stats", *[f"train/{a.name}" for a in study.arms],
              *[f"eval/{p}/{q}" for p, q in _eval_units(study)], "report"]  # fmt: skip

@@ -3,6 +3,7 @@ gives the same results.json as an uninterrupted run; the report renders; bad stu
 
 import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -74,6 +75,19 @@ def test_study_runs_end_to_end_and_reports(uninterrupted):
         assert image.shape[0] > 300 and image.min() < 50  # drawn, not blank
     kept = sum(p.stat().st_size for p in out.rglob("*") if p.is_file() and not {"data", "checkpoints"} & set(p.parts))
     assert kept < 16 * 2**20
+
+
+def test_report_from_results_copied_without_the_demos(uninterrupted, tmp_path):
+    """A study's small outputs copied off the machine that ran it (no DIR/data): the report is written again, with
+    the same tables, and says the demo side of the scene check was not checked."""
+    copy = tmp_path / "copied"
+    shutil.copytree(uninterrupted, copy, ignore=shutil.ignore_patterns("data", "checkpoints"))
+    results = runner.write_report(TINY, copy)
+    want = json.loads((uninterrupted / "results.json").read_text())
+    assert results["summary"] == want["summary"] and results["vision"] == want["vision"]
+    assert results["scenes"]["demo_seeds"] is None and results["scenes"]["shared_reset_keys"] is None
+    assert results["scenes"]["eval_seeds"] == want["scenes"]["eval_seeds"]
+    assert "shared reset keys: not checked." in (copy / "results.md").read_text()
 
 
 def test_stopped_after_training_and_resumed_gives_the_same_results(uninterrupted, tmp_path):
