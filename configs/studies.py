@@ -175,8 +175,8 @@ def cpu_drawers_varied() -> Study:
 
 @register
 def gpu_drawers_varied() -> Study:
-    """`cpu_drawers_varied` on a GPU with the arms trained 5x longer at twice the batch (4,000 steps at batch 64,
-    about 60 passes over the demos against the CPU study's 6): does the micro RGB policy learn to look at its
+    """`cpu_drawers_varied` on a GPU with the arms trained longer at twice the batch (3,000 steps at batch 64,
+    about 47 passes over the demos against the CPU study's 6): does the micro RGB policy learn to look at its
     cameras given the steps the CPU cannot afford? The same demos (recipe and seed), model and evaluation (the 2
     held-out layouts and palettes along the camera-shift sweep, each arm against its blind self), with 30
     held-out scenes per task and protocol instead of 16.
@@ -185,6 +185,6 @@ def gpu_drawers_varied() -> Study:
     repeated until it exits 0. Hardware: one H100 80 GB or H200.
     """
     base = cpu_drawers_varied()
-    arms = tuple(dataclasses.replace(arm, overrides=_steps(4_000, 64) + (("data.loader_threads", 16),))
+    arms = tuple(dataclasses.replace(arm, overrides=_steps(3_000, 64) + (("data.loader_threads", 16),))
                  for arm in base.arms)  # fmt: skip
     return dataclasses.replace(base, name="gpu_drawers_varied", arms=arms, episodes=30)
