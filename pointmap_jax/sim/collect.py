@@ -40,7 +40,9 @@ from pointmap_jax.sim.rollout import POLICY_KINDS, batched_reset, chunk_program,
 from pointmap_jax.sim.tasks import TASKS
 
 log = logging.getLogger(__name__)
-CHUNK_STEPS = 50  # control steps per device call; the host stops a batch once every env has succeeded
+# control steps per device call (the host stops a batch once every env has succeeded); the evaluator's default
+# execute_steps, so that the two share one compiled rollout program
+CHUNK_STEPS = 25
 MAX_WORKERS = 16  # encoding processes (a few ms of CPU per 3-camera step at 128²)
 
 

@@ -2,7 +2,8 @@
 kitchens in one `lax.scan` on device, with the scripted experts, random or zero actions, or a policy's action
 chunk, each environment frozen once it succeeds or reaches its horizon.
 
-`chunk_program(env, steps)` is jitted once per (env, steps); the policy kind is traced (an index into
+`chunk_program(env, steps)` is jitted once per (env, steps), and envs that differ only in what it never reads
+(palettes, camera jitter) share one compiled program (`SharedJit`); the policy kind is traced (an index into
 `POLICY_KINDS`), so one compiled program serves every policy. Per step it records the state it acted from (qpos,
 qvel), the action and whether the environment has succeeded by the end of the step: the collector keeps a
 demo's steps up to its first success, the evaluator the success, the step counts and (for videos) the qpos.
@@ -13,6 +14,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from pointmap_jax.shared_jit import SharedJit
 from pointmap_jax.sim.env import KitchenEnv
 from pointmap_jax.sim.experts import ExpertState, expert_action
 
@@ -69,11 +71,12 @@ def chunk_program(env: KitchenEnv, steps: int):
         room = jnp.where(live, jax.vmap(env.contact_headroom)(state), jnp.iinfo(jnp.int32).max)
         return (state, ex, succeeded, steps_taken, horizon), ({**record, "succeeded": succeeded}, room)
 
-    @jax.jit
     def advance(state, ex, succeeded, steps_taken, horizon, chunk, key, kind):
         xs = (jnp.swapaxes(chunk, 0, 1), jax.random.split(key, steps))  # chunk as [E, B, 7]
         carry = (state, ex, succeeded, steps_taken, horizon)
         (state, ex, succeeded, steps_taken, _), (trace, room) = jax.lax.scan(lambda c, x: one(c, x, kind), carry, xs)
         return state, ex, succeeded, steps_taken, trace, jnp.min(room, 0)
 
-    return advance
+    # the collector's and the evaluator's kitchens differ in what this program never reads (palettes, camera
+    # jitter, held-out styles): one compiled program serves both
+    return SharedJit(advance)
