@@ -16,9 +16,10 @@ the study's report (everything small; no data or checkpoints) and `OUT/queue.jso
 Order, and why: the speed records first (sim, model, train loop: about 8 minutes together, and they settle
 two issues' goals; the two renderers side by side once warp-lang is staged), then the expert tables under fixed
 cameras, in varied kitchens and under randomized cameras (about 5-7 minutes each; the objects family is too slow
-for the CPU), then the GPU study (about 40 minutes in
-resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the full-size
-closed-loop evaluation, plucker_depth's training step).
+for the CPU), then the CPU study's drawers on the GPU with longer training (`gpu_drawers_varied`, the smaller and
+more decisive question: does the RGB arm learn to look given the steps?), then the door and drawer GPU study
+(about 40 minutes in resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the
+full-size closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
 in it still parses and runs.
 """
@@ -54,7 +55,7 @@ class Stage:
 
 def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     """The queue in order. `dry` gives every command tiny sizes (a CPU smoke run of the whole queue)."""
-    study_out = str(state / "study")
+    study_out, drawers_out = str(state / "study"), str(state / "study_drawers")
     if dry:
         return [
             Stage("sim", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
@@ -67,6 +68,8 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                  "--batch", "2"), 30),
             Stage("experts_fixed", ("benchmarks.eval_bench", "--episodes", "1", "--tasks", "CloseDrawer",
                                     "--cameras", "fixed", "--image-size", "16"), 30),
+            Stage("study_drawers", ("pointmap_jax.tools.study", "gpu_drawers_varied", "--dry", "--out", drawers_out),
+                  30, resumable=True),
             Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--dry", "--out", study_out), 30,
                   resumable=True),
         ]  # fmt: skip
@@ -94,6 +97,9 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         Stage("train_loop", ("benchmarks.train_bench", "--config", "pi05_kitchen_pointmap", "--batch", "32", "16", "8",
                              "--steps", "20"), 150),
         experts[0], experts_varied, experts[1],
+        # issue R: the CPU study's micro RGB arm trained longer: does it learn to look given the steps?
+        Stage("study_drawers", ("pointmap_jax.tools.study", "gpu_drawers_varied", "--out", drawers_out), 90,
+              resumable=True),
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
         experts[2],
         Stage("collect_h50", ("benchmarks.collect_bench", "--episodes-per-task", "50", "--out",
@@ -151,18 +157,18 @@ def run_stage(stage: Stage, entry: dict, left_s: float, state: pathlib.Path, pyt
 
 
 def pack(state: pathlib.Path, out: pathlib.Path) -> pathlib.Path:
-    """OUT/gpu_records.tar.gz: records, logs, queue state and the study's small outputs (no data, no checkpoints)."""
+    """OUT/gpu_records.tar.gz: records, logs, queue state and the studies' small outputs (no data, no checkpoints)."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "gpu_records.tar.gz"
-    study = state / "study"
     with tarfile.open(path, "w:gz") as tar:
         for name in ("records", "logs", "queue.json"):
             if (state / name).exists():
                 tar.add(state / name, arcname=name)
-        if study.exists():
-            for item in sorted(study.iterdir()):
-                if item.name not in ("data", "checkpoints"):
-                    tar.add(item, arcname=f"study/{item.name}")
+        for study in (state / "study_drawers", state / "study"):
+            if study.exists():
+                for item in sorted(study.iterdir()):
+                    if item.name not in ("data", "checkpoints"):
+                        tar.add(item, arcname=f"{study.name}/{item.name}")
     (out / "queue.json").write_text((state / "queue.json").read_text())
     return path
 

@@ -182,9 +182,10 @@ def gpu_drawers_varied() -> Study:
     held-out scenes per task and protocol instead of 16.
 
     Command: `python -m pointmap_jax.tools.study gpu_drawers_varied --out runs/gpu_drawers_varied --budget-s 540`,
-    repeated until it exits 0. Hardware: one H100 80 GB or H200.
+    repeated until it exits 0 (`scripts/gpu_run.sh` runs it before `gpu_doors_drawers`). Hardware: one H100 80 GB
+    or H200; wall time not measured yet (expected well under the door study's 40 minutes: 100 demos at 64 px and
+    a 1M-parameter model). `--dry` runs a tiny version of it on any machine.
     """
-    base = cpu_drawers_varied()
-    arms = tuple(dataclasses.replace(arm, overrides=_steps(3_000, 64) + (("data.loader_threads", 16),))
-                 for arm in base.arms)  # fmt: skip
+    base, gpu = cpu_drawers_varied(), (("data.loader_threads", 16),)
+    arms = tuple(dataclasses.replace(arm, overrides=_steps(3_000, 64) + gpu) for arm in base.arms)
     return dataclasses.replace(base, name="gpu_drawers_varied", arms=arms, episodes=30)
