@@ -14,13 +14,16 @@ to that digest, whose compiled executable then serves both.
 
 import hashlib
 import threading
+import weakref
 from collections.abc import Callable
 
 import jax
 import numpy as np
 from jax.extend import core
 
-_BY_DIGEST: dict[str, Callable] = {}  # digest of a traced computation -> the first jitted function traced to it
+# digest of a traced computation -> the first jitted function traced to it, while something still holds it (its
+# SharedJit, or another routed to it): a process that builds many kitchens does not keep them all alive
+_BY_DIGEST: weakref.WeakValueDictionary[str, Callable] = weakref.WeakValueDictionary()
 _LOCK = threading.Lock()
 
 

@@ -1,9 +1,12 @@
 """SharedJit: closures that trace to the same computation share one compiled program; any difference separates them."""
 
+import gc
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pointmap_jax import shared_jit
 from pointmap_jax.shared_jit import SharedJit, jaxpr_digest
 
 
@@ -48,3 +51,16 @@ def test_equal_closures_share_one_program_and_compute_as_jit():
     ints = jnp.arange(5, dtype=jnp.int32)
     np.testing.assert_array_equal(np.asarray(b(ints)), np.asarray(jax.jit(_program(np.arange(5.0)))(ints)))
     assert len(b._route) == 2
+
+
+def test_a_released_program_is_forgotten():
+    x = jnp.ones(5)
+    first = SharedJit(_program(np.full(5, 7.0)))
+    first(x)
+    (digest,) = [k for k, v in shared_jit._BY_DIGEST.items() if v is first.jitted]
+    del first
+    gc.collect()
+    assert digest not in shared_jit._BY_DIGEST  # nothing held it: its kitchen (here, its table) can be freed
+    second = SharedJit(_program(np.full(5, 7.0)))
+    second(x)
+    assert shared_jit._BY_DIGEST[digest] is second.jitted
