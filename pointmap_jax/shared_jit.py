@@ -109,6 +109,3 @@ class SharedJit:
                 target = _BY_DIGEST.setdefault(digest, self.jitted)
             self._route[signature] = target
         return target(*args)
-
-    def lower(self, *args):
-        return self.jitted.lower(*args)
