@@ -5,7 +5,8 @@ disk. Two closures over different but computationally equivalent objects (the co
 kitchens differ in palettes and camera jitter, which the rollout program never reads) trace to the same
 computation, yet the second compiles again: in memory they are different functions, and their serialised modules
 differ in how JAX deduplicates equal sub-jaxprs, which depends on what the process traced before, so the
-persistent cache misses too. On the kitchens' rollout program that second compile is about a minute of CPU.
+persistent cache misses too. On the kitchens' rollout program that second compile costs 30-80 s of a 2-core
+CPU (cold, measured in the test suite).
 
 `SharedJit` traces on the first call per argument signature, digests the jaxpr by structure (sub-jaxprs by
 content, variables by position, constants by value) and sends the call to the first jitted function that traced

@@ -10,9 +10,9 @@ from pointmap_jax import shared_jit
 from pointmap_jax.shared_jit import SharedJit, jaxpr_digest
 
 
-def _program(table: np.ndarray, inner=None):
+def _program(table: np.ndarray):
     """x [5] -> x mod 3 + table + sum(sin x), through an inner jitted function called twice."""
-    inner = inner or jax.jit(lambda v: jnp.remainder(v, 3))
+    inner = jax.jit(lambda v: jnp.remainder(v, 3))
 
     def fn(x):
         return inner(x) + inner(x + 1) + jnp.asarray(table) + jnp.sin(x).sum()
@@ -20,7 +20,7 @@ def _program(table: np.ndarray, inner=None):
     return fn
 
 
-def test_digest_ignores_names_and_sharing_and_sees_values_and_shapes():
+def test_digest_ignores_names_and_sharing_and_sees_values_dtypes_and_ops():
     x = jnp.linspace(0.0, 4.0, 5)
     base = jax.jit(_program(np.arange(5.0))).trace(x).jaxpr
     # the inner function as two jit objects: two sub-jaxprs where `base` has one, printed differently
