@@ -29,6 +29,8 @@ from pointmap_jax.training.train_step import TrainState, init_train_state, make_
 from pointmap_jax.training.weights import load_initial_weights
 
 log = logging.getLogger(__name__)
+# the most steps the host dispatches ahead of reading their metrics: bounds the batches waiting on the device
+MAX_UNREAD_STEPS = 32
 
 
 class TrainingError(RuntimeError):
@@ -156,6 +158,11 @@ def _camera_views_png(batch: dict, model: policies.Model, path: pathlib.Path) ->
     Image.fromarray(np.concatenate(rows, axis=0)).save(path)
 
 
+def read_metrics(infos: list[dict]) -> list[dict]:
+    """The metrics of a window of steps, copied to the host in one transfer (it waits for the newest step)."""
+    return jax.device_get(infos)
+
+
 def train(config: TrainConfig, *, deadline: float | None = None) -> list[dict]:
     """Runs the configured training; returns the logged metric records.
 
@@ -244,11 +251,10 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
         # grain reads the next batches on host threads while the device runs this step: batches are pure
         # functions of the step, so prefetching changes no result, and the loop waits only on a slower loader.
         batches = loader.iterate(start, config.num_train_steps, num_threads=config.data.loader_threads)
-        step_began = time.monotonic()
 
         def finish(step: int, info: dict) -> None:
-            """Host work for a step the device has finished (or is finishing): the non-finite check and, at the
-            log interval, the metrics record. Reading `info` waits for that step only."""
+            """Host work for a finished step, its metrics already on the host: the non-finite check and, at the
+            log interval, the metrics record."""
             nonlocal last_log
             loss, grad_norm = float(info["loss"]), float(info["grad_norm"])
             if not (math.isfinite(loss) and math.isfinite(grad_norm)):
@@ -283,29 +289,44 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
                                  done, config.num_train_steps, loss, grad_norm, record["learning_rate"], dt,
                                  record["samples_per_s"])  # fmt: skip
 
-        # One step in flight: step n+1 is dispatched before step n's metrics are read, so the host's wait for a
-        # step's loss (the non-finite check) overlaps the next step on the device instead of stalling dispatch.
-        # A step is checked before any checkpoint that contains it is written, so a saved state is always finite.
-        pending = None
+        # The host never waits for a step it does not need: the steps' metrics stay on the device, queued in
+        # `pending`, and are read in one transfer only at a log interval, before a checkpoint (so a saved state
+        # is always finite), at the end, and after MAX_UNREAD_STEPS (which bounds how far the host runs ahead,
+        # and so how many batches wait on the device); the non-finite check names the first bad step read.
+        # `seconds_per_step` is the device's pace between two reads (a read waits for the newest step); the
+        # deadline check uses it, reading every step until the second step has given a pace without compilation.
+        pending: list[tuple[int, dict]] = []
+        seconds_per_step, last_read, last_read_step = None, time.monotonic(), start
+
+        def read_pending() -> None:
+            nonlocal seconds_per_step, last_read, last_read_step
+            infos = read_metrics([info for _, info in pending])
+            now = time.monotonic()
+            seconds_per_step = (now - last_read) / (pending[-1][0] + 1 - last_read_step)
+            last_read, last_read_step = now, pending[-1][0] + 1
+            for (step, _), info in zip(pending, infos, strict=True):
+                finish(step, info)
+            pending.clear()
+
         for step in pbar:
             local = next(batches)
             if step == start and is_main and config.logging.save_camera_views:
                 _camera_views_png(local, nnx.merge(graphdef, state.params), run_dir / "camera_views.png")
                 tracker.image("camera_views", run_dir / "camera_views.png", step=step)
             state, info = train_step(state, sharding.put_batch(local, mesh), rng)
-            if pending is not None:
-                finish(*pending)
-            pending = (step, info)
+            pending.append((step, info))
             done = step + 1
-            now = time.monotonic()
-            out_of_time = deadline is not None and done < config.num_train_steps and now + (now - step_began) > deadline
-            step_began = now
-            save = config.checkpoint.enabled and (
-                done % config.checkpoint.save_interval == 0 or done == config.num_train_steps or out_of_time
-            )
-            if save or out_of_time or done == config.num_train_steps:
-                finish(*pending)
-                pending = None
+            last = done == config.num_train_steps
+            if deadline is not None and done - start <= 2:
+                read_pending()
+            out_of_time = (
+                deadline is not None and not last
+                and time.monotonic() + (len(pending) + 1) * seconds_per_step > deadline
+            )  # fmt: skip
+            save = config.checkpoint.enabled and (done % config.checkpoint.save_interval == 0 or last or out_of_time)
+            interval = done % config.logging.log_interval == 0 or len(pending) >= MAX_UNREAD_STEPS
+            if pending and (save or out_of_time or last or interval):
+                read_pending()
             if save:
                 checkpointer.save(done, state, assets)
             if out_of_time:

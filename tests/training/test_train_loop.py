@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import pytest
 
 import configs
 from pointmap_jax.models import openpi_io
-from pointmap_jax.training import cli
+from pointmap_jax.training import cli, train_loop
 from pointmap_jax.training.checkpoints import read_assets
 from pointmap_jax.training.config import DataConfig
 from pointmap_jax.training.train_loop import TrainingError, _online_rerender, make_dataset, train
@@ -102,10 +103,32 @@ def test_existing_run_needs_resume_or_overwrite(uninterrupted):
 
 
 def test_non_finite_loss_stops_naming_the_step(tmp_path):
+    """Read every step or only every 5, the error names the same (first) bad step."""
     bad = configs.get_config("debug")
-    config = _debug(tmp_path, schedule=dataclasses.replace(bad.schedule, peak_lr=1e30, decay_lr=1e30))
-    with pytest.raises(TrainingError, match=r"Non-finite .* at step \d+"):
-        train(config)
+    named = []
+    for interval in (1, 5):
+        config = _debug(
+            tmp_path / str(interval),
+            schedule=dataclasses.replace(bad.schedule, peak_lr=1e30, decay_lr=1e30),
+            logging=dataclasses.replace(bad.logging, save_camera_views=False, log_interval=interval),
+        )
+        with pytest.raises(TrainingError, match=r"Non-finite .* at step \d+") as error:
+            train(config)
+        named.append(re.search(r"at step (\d+)", str(error.value)).group(1))
+    assert named[0] == named[1], named
+
+
+def test_metrics_are_read_at_log_intervals_and_checkpoints_only(tmp_path, monkeypatch):
+    """No per-step host sync: with logs every 4 steps and checkpoints every 5, the 10 steps' metrics reach the
+    host in four transfers, after steps 4, 5, 8 and 10, and every step is still checked and logged on time."""
+    reads = []
+    read = train_loop.read_metrics
+    monkeypatch.setattr(train_loop, "read_metrics", lambda infos: reads.append(len(infos)) or read(infos))
+    debug = configs.get_config("debug")
+    records = train(_debug(tmp_path, logging=dataclasses.replace(debug.logging, save_camera_views=False,
+                                                                 log_interval=4)))  # fmt: skip
+    assert reads == [4, 1, 3, 2]
+    assert [r["step"] for r in records] == [4, 8, 10]
 
 
 def test_errors_before_compilation(tmp_path):
