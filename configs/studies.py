@@ -183,8 +183,9 @@ def gpu_drawers_varied() -> Study:
 
     Command: `python -m pointmap_jax.tools.study gpu_drawers_varied --out runs/gpu_drawers_varied --budget-s 540`,
     repeated until it exits 0 (`scripts/gpu_run.sh` runs it before `gpu_doors_drawers`). Hardware: one H100 80 GB
-    or H200; wall time not measured yet (expected well under the door study's 40 minutes: 100 demos at 64 px and
-    a 1M-parameter model). `--dry` runs a tiny version of it on any machine.
+    or H200; 832 s of stages on one H100 in two calls (collection 128 s, each arm's training about 277 s).
+    Measured (H100, 25c6a66, results/studies/gpu_drawers_varied): RGB 81.7% at fixed cameras against 75.0% blind,
+    EE pointmap 76.7% against 0.0%. `--dry` runs a tiny version of it on any machine.
     """
     base, gpu = cpu_drawers_varied(), (("data.loader_threads", 16),)
     arms = tuple(dataclasses.replace(arm, overrides=_steps(3_000, 64) + gpu) for arm in base.arms)
