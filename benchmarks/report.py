@@ -45,6 +45,9 @@ def _variant(record: dict) -> str:
         return f"family {record.get('family', 'kitchen')}{side_by_side}"
     if name == "train_bench":
         return record["config"]
+    if name == "train_loop_bench":  # a ratio against a baseline: each baseline is its own comparison
+        interval = record.get("log_interval", 1)
+        return f"{record['config']} against {record.get('baseline_commit')}, log interval {interval}"
     return ""
 
 
