@@ -59,13 +59,16 @@ def test_collector_resumes_an_interrupted_collection(tmp_path, monkeypatch):
     ds = DemoDataset(out, horizon=4)
     assert [e["seed"] for e in ds.episodes] == [m["seed"] for m in staged]
     # The demos' states and actions stay those the collector recorded when the golden was written (the same
-    # command with the IK's posture term, 03d8241; the same step counts as before the term, other joint paths)
+    # command with the IK's posture term, 03d8241; the same step counts as before the term, other joint paths).
+    # Within 1e-4, not bit for bit: XLA compiles the CPU program for the host's vector units, and on an AVX2-only
+    # host (no AVX-512) the same commit's qpos differ from the golden by up to 1.15e-5 after 23 steps (4 of 540
+    # values over 1e-5); what the golden guards against, a changed expert, controller or reset, moves far more.
     golden = np.load(pathlib.Path(__file__).parent / "golden" / "collector_trajectories.npz")
     for e in ds.episodes:
         records = [ds.record(i) for i in range(e["first_record"], e["first_record"] + e["num_steps"])]
         task = e["scene"]["task"]
-        np.testing.assert_allclose(np.stack([r["sim"]["qpos"] for r in records]), golden[f"{task}_qpos"], atol=1e-5)
-        np.testing.assert_allclose(np.stack([r["action"] for r in records]), golden[f"{task}_action"], atol=1e-5)
+        np.testing.assert_allclose(np.stack([r["sim"]["qpos"] for r in records]), golden[f"{task}_qpos"], atol=1e-4)
+        np.testing.assert_allclose(np.stack([r["action"] for r in records]), golden[f"{task}_action"], atol=1e-4)
     last = ds.record(len(ds) - 1)
     assert last["is_last"] and last["is_terminal"] and not ds.record(0)["is_terminal"]
     assert ds[0]["prompt"].startswith("close")
