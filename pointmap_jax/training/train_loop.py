@@ -324,8 +324,8 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
                 and time.monotonic() + (len(pending) + 1) * seconds_per_step > deadline
             )  # fmt: skip
             save = config.checkpoint.enabled and (done % config.checkpoint.save_interval == 0 or last or out_of_time)
-            interval = done % config.logging.log_interval == 0 or len(pending) >= MAX_UNREAD_STEPS
-            if pending and (save or out_of_time or last or interval):
+            log_due = done % config.logging.log_interval == 0 or len(pending) >= MAX_UNREAD_STEPS
+            if pending and (save or out_of_time or last or log_due):  # empty when the deadline's reads took it
                 read_pending()
             if save:
                 checkpointer.save(done, state, assets)
