@@ -17,7 +17,8 @@ Order, and why: the speed records first (sim, model, train loop: about 8 minutes
 two issues' goals; the two renderers side by side once warp-lang is staged), then the expert tables under fixed
 cameras, in varied kitchens and under randomized cameras (about 5-7 minutes each; the objects family is too slow
 for the CPU), then the CPU study's drawers on the GPU with longer training (`gpu_drawers_varied`, the smaller and
-more decisive question: does the RGB arm learn to look given the steps?), then the door and drawer GPU study
+more decisive question: does the RGB arm learn to look given the steps?) and its arms from a second training
+seed (their spread), then the door and drawer GPU study
 (about 40 minutes in resumable calls), then the unseen-camera expert table and the rest (the H50 collection, the
 full-size closed-loop evaluation, plucker_depth's training step).
 `--dry` runs the same queue with tiny sizes on any machine (the CPU included): the check that every command
@@ -56,6 +57,7 @@ class Stage:
 def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     """The queue in order. `dry` gives every command tiny sizes (a CPU smoke run of the whole queue)."""
     study_out, drawers_out = str(state / "study"), str(state / "study_drawers")
+    drawers_seed_out = str(state / "study_drawers_seed43")
     if dry:
         return [
             Stage("sim", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
@@ -70,6 +72,8 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                     "--cameras", "fixed", "--image-size", "16"), 30),
             Stage("study_drawers", ("pointmap_jax.tools.study", "gpu_drawers_varied", "--dry", "--out", drawers_out),
                   30, resumable=True),
+            Stage("study_drawers_seed43", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed43", "--dry", "--out",
+                                           drawers_seed_out), 30, resumable=True),
             Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--dry", "--out", study_out), 30,
                   resumable=True),
         ]  # fmt: skip
@@ -100,6 +104,9 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         # issue R: the CPU study's micro RGB arm trained longer: does it learn to look given the steps?
         Stage("study_drawers", ("pointmap_jax.tools.study", "gpu_drawers_varied", "--out", drawers_out), 90,
               resumable=True),
+        # the same arms from a second training seed: their spread between seeds
+        Stage("study_drawers_seed43", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed43", "--out",
+                                       drawers_seed_out), 90, resumable=True),
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
         experts[2],
         Stage("collect_h50", ("benchmarks.collect_bench", "--episodes-per-task", "50", "--out",
@@ -164,11 +171,10 @@ def pack(state: pathlib.Path, out: pathlib.Path) -> pathlib.Path:
         for name in ("records", "logs", "queue.json"):
             if (state / name).exists():
                 tar.add(state / name, arcname=name)
-        for study in (state / "study_drawers", state / "study"):
-            if study.exists():
-                for item in sorted(study.iterdir()):
-                    if item.name not in ("data", "checkpoints"):
-                        tar.add(item, arcname=f"{study.name}/{item.name}")
+        for study in sorted(d for d in state.glob("study*") if d.is_dir()):
+            for item in sorted(study.iterdir()):
+                if item.name not in ("data", "checkpoints"):
+                    tar.add(item, arcname=f"{study.name}/{item.name}")
     (out / "queue.json").write_text((state / "queue.json").read_text())
     return path
 

@@ -190,3 +190,18 @@ def gpu_drawers_varied() -> Study:
     base, gpu = cpu_drawers_varied(), (("data.loader_threads", 16),)
     arms = tuple(dataclasses.replace(arm, overrides=_steps(3_000, 64) + gpu) for arm in base.arms)
     return dataclasses.replace(base, name="gpu_drawers_varied", arms=arms, episodes=30)
+
+
+@register
+def gpu_drawers_varied_seed43() -> Study:
+    """`gpu_drawers_varied` with both arms trained from a second seed (43 instead of the configs' 42: another
+    initialisation and another order of the demo batches), on the same demos and evaluated on the same scenes with
+    the same policy noise, so the two runs' difference is the arms' spread between training seeds.
+
+    Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed43 --out runs/gpu_drawers_varied_seed43
+    --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after `gpu_drawers_varied`).
+    Hardware: one H100 80 GB or H200; about 830 s of stages, as `gpu_drawers_varied`.
+    """
+    base = gpu_drawers_varied()
+    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 43))) for arm in base.arms)
+    return dataclasses.replace(base, name="gpu_drawers_varied_seed43", arms=arms)
