@@ -201,6 +201,10 @@ def gpu_drawers_varied_seed43() -> Study:
     Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed43 --out runs/gpu_drawers_varied_seed43
     --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after `gpu_drawers_varied`).
     Hardware: one H100 80 GB or H200; about 830 s of stages, as `gpu_drawers_varied`.
+
+    Result (one H100, 9eee57b, 779 s of stages; results/studies/gpu_drawers_varied_seed43): RGB 75.0% at fixed
+    cameras against 71.7% blind (seed 42: 81.7 / 75.0), EE pointmap 66.7% against 0.0% (seed 42: 76.7 / 0.0);
+    neither arm loses at `low`, and the seeds disagree beyond it (docs/studies.md).
     """
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 43))) for arm in base.arms)
