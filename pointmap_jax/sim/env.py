@@ -30,6 +30,7 @@ from pointmap_jax.sim import layouts as kitchen_layouts
 from pointmap_jax.sim.controller import RESET_QPOS, ArmIndices, ControllerConfig, control_step, ee_pose_in_base
 from pointmap_jax.sim.handles import Handles, resolve_handles
 from pointmap_jax.sim.kitchen import (
+    ARM_COUNTER_REACH_M,
     SEEN_PALETTES,
     UNSEEN_PALETTES,
     KitchenLayout,
@@ -196,7 +197,8 @@ class KitchenEnv:
     ) -> EnvState:
         """A new episode: the task (uniform over env.tasks unless `task` gives its index), the layout (uniform
         over the env's `layouts`), the task's variant and fixture state, the robot at the task's anchor (plus
-        the spawn deviation, uniform within +-`spawn_deviation_m`) with RoboCasa's arm reset pose and init
+        the spawn deviation, uniform within +-`spawn_deviation_m`, moved along the counter where it would put the
+        task's objects beyond the arm's reach: `Task.reach`) with RoboCasa's arm reset pose and init
         noise, a palette of the env's style, and this episode's third-person camera poses, drawn at
         `camera_jitter` (default: the env's; a level name or its (pos std m, rot std deg) pair, which may be
         traced). The jitter changes only the poses: one env (and its compiled step and observe) serves every
@@ -222,7 +224,13 @@ class KitchenEnv:
         if along or towards:
             u = jax.random.uniform(jax.random.fold_in(key, 102), (2,), minval=-1.0, maxval=1.0)
             along = jnp.minimum(along, jnp.asarray(self.along_reach)[layout, task, variant])
+            anchor_y = mount_pos[1]
             mount_pos = mount_pos + jnp.stack([towards * u[0], along * u[1], 0.0])
+            # the draw, moved no further than needed towards where the task's objects stay in reach, and never
+            # outside the deviation's range (an anchor with an object beyond reach keeps as near as it may)
+            lo, hi = self._reach_range(task, h, qpos, variant, mount_pos[0])
+            y = jnp.clip(jnp.clip(mount_pos[1], lo, hi), anchor_y - along, anchor_y + along)
+            mount_pos = mount_pos.at[1].set(y)
         state = EnvState(
             data=None, task=task, variant=variant, flags=flags, steps=jnp.zeros((), jnp.int32),
             mount_pos=mount_pos, layout=layout, palette=palette, camera_poses=None, key=k_next,
@@ -245,6 +253,27 @@ class KitchenEnv:
         # first step's mjx.step runs the full forward itself (trajectories are bitwise the same), while a forward
         # here compiled for almost as long as the step (13 of 17 s for the fixture kitchen's step on 2 CPU cores).
         return self.pose_from_qpos(state)
+
+    def _reach_range(self, task, h: Handles, qpos, variant, mount_x) -> tuple[jax.Array, jax.Array]:
+        """(lo, hi) world y (m) of the arm mount, standing at world x `mount_x`, with every `Task.reach` point
+        of the episode's initial state within ARM_COUNTER_REACH_M (horizontally); (-inf, inf) for tasks that
+        declare none. A point farther than the reach in x alone pins the mount to its y."""
+        unbounded = (jnp.float32(-jnp.inf), jnp.float32(jnp.inf))
+        if not any(TASKS[t].reach for t in self.tasks):
+            return unbounded
+
+        def bounds(t):
+            if TASKS[t].reach is None:
+                return lambda: unbounded
+
+            def within():
+                points = TASKS[t].reach(h, qpos, variant)  # [k, 2] world xy
+                half = jnp.sqrt(jnp.maximum(ARM_COUNTER_REACH_M**2 - (points[:, 0] - mount_x) ** 2, 0.0))
+                return jnp.max(points[:, 1] - half), jnp.min(points[:, 1] + half)
+
+            return within
+
+        return jax.lax.switch(task, [bounds(t) for t in self.tasks])
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         data = control_step(self.model(state), state.data, action, self.arm, self.controller)
@@ -422,7 +451,8 @@ def make_env(
     `layout`), or RoboCasa-like varied layouts (`sim.layouts`), "seen" for training or the held-out "unseen";
     `spawn_deviation_m`: (along the counter, towards it) half-ranges of a uniform offset of the robot from its
     anchor per episode (RoboCasa365's: `ROBOCASA365_SPAWN_DEVIATION_M`), the along range narrowed where the arm
-    would lose the task's fixture (`KitchenLayout.along_reach`). `renderer`: "jax" (the project's ray caster,
+    would lose the task's fixture (`KitchenLayout.along_reach`) and each draw kept where the task's objects stay
+    within the arm's reach (`Task.reach`, `kitchen.ARM_COUNTER_REACH_M`). `renderer`: "jax" (the project's ray caster,
     `sim.renderer`, any JAX device) or "mjwarp" (MuJoCo Warp's BVH ray tracer, `sim.mjwarp_renderer`; needs
     warp-lang, the `mjwarp` extra): the same cameras and observation contract, frames shaded differently."""
     controller = controller or ControllerConfig()

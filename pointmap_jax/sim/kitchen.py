@@ -41,6 +41,11 @@ DRAWER_SIDE_GAP_M = 0.30
 # that door from its outer side (measured in varied kitchens: closed up to 0.568 m, missed at 0.573 m with the hand
 # 3 cm short of the door's outer side, never closed at 0.59-0.63 m; hinge height 1.39 m).
 ARM_DOOR_REACH_M = 0.55
+# The farthest (horizontally, m) an object or receptacle on the counter may be from the arm mount for the expert's
+# top-down grasp and placement: objects 0.78-0.85 m away failed about half the time (the hand stopped up to 10 cm
+# short), every one nearer succeeded. The spawn deviation keeps a task's `Task.reach` points within it
+# (`KitchenEnv.reset`); RoboCasa's mobile base would drive closer, this arm stands still.
+ARM_COUNTER_REACH_M = 0.78
 FINGERS = ("panda_left_fingertip", "panda_right_fingertip")
 # MJX's `max_contact_points` per kitchen (fixtures only / with objects): each condim group of contacts keeps its N
 # most penetrating. A contact that does not penetrate (distance >= its margin, 0 here) gets an all-zero constraint

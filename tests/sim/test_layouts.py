@@ -13,6 +13,7 @@ from mujoco import mjx
 from pointmap_jax.sim import fixtures as fx
 from pointmap_jax.sim import kitchen, layouts, make_env, rerender
 from pointmap_jax.sim.env import ROBOCASA365_SPAWN_DEVIATION_M
+from pointmap_jax.sim.objects import PROXIES
 from pointmap_jax.sim.rerender import render_episode, scene_env
 from tests.sim.mujoco_reference import depth_and_geom_ids
 
@@ -133,3 +134,34 @@ def test_a_varied_layout_renders_as_mujoco_and_re_renders_from_its_record(env, s
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     default = make_env("OpenDrawer", image_size=SIZE).model(rebuilt)
     assert not np.array_equal(np.asarray(default.geom_pos), np.asarray(env.model(state).geom_pos))
+
+
+OBJECT_TASKS = ("PnPCounterToSink", "PnPStoveToCounter")
+
+
+def test_spawn_deviation_keeps_the_objects_within_the_arms_reach():
+    """Where RoboCasa365's deviation would carry the mount away from the object to grasp or the receptacle to place
+    on (PnPCounterToSink's object beside the sink, PnPStoveToCounter's plate beside the cooktop), the mount stops
+    where they are ARM_COUNTER_REACH_M away; it stays within the deviation's range, and still varies."""
+    env = make_env(OBJECT_TASKS, image_size=SIZE, layouts="seen", spawn_deviation_m=ROBOCASA365_SPAWN_DEVIATION_M)
+    keys = jax.random.split(jax.random.key(7), 64)
+    states = jax.jit(jax.vmap(env.reset))(keys, jnp.arange(64, dtype=jnp.int32) % len(OBJECT_TASKS))
+    qpos, mount = np.asarray(states.data.qpos), np.asarray(states.mount_pos)
+    h = env.handles
+
+    def xy(i, body):
+        adr = h.free_bodies[body].qpos
+        return qpos[i, adr : adr + 2]
+
+    farthest = []
+    for i, task in enumerate(np.asarray(states.task)):
+        proxy = PROXIES[int(np.asarray(h.category_proxy)[int(states.variant[i])])]
+        points = [xy(i, f"obj_{proxy}")] + ([xy(i, "plate")] if env.tasks[int(task)] == "PnPStoveToCounter" else [])
+        farthest.append(max(np.hypot(*(p - mount[i, :2])) for p in points))
+    farthest = np.asarray(farthest)
+    assert farthest.max() <= kitchen.ARM_COUNTER_REACH_M + 1e-5, farthest.max()
+    assert (np.abs(farthest - kitchen.ARM_COUNTER_REACH_M) < 1e-4).sum() >= 2  # the bound binds in some episodes
+    offset = mount - env.anchors[np.asarray(states.layout), np.asarray(states.task), np.asarray(states.variant)]
+    along, towards = ROBOCASA365_SPAWN_DEVIATION_M
+    assert np.all(np.abs(offset[:, 1]) <= along + 1e-6) and np.all(np.abs(offset[:, 0]) <= towards + 1e-6)
+    assert np.abs(offset[:, 1]).max() > along / 2

@@ -5,7 +5,8 @@ One file per RoboCasa task file (kitchen_doors, kitchen_drawer, kitchen_microwav
 kitchen_coffee, ...); each registers its tasks here on import, each task with its expert beside it. `h` is the
 kitchen's `sim.handles.Handles`. A task's `init(key, h, qpos)` returns (qpos with the task's fixture state,
 variant, fixture flags): the variant indexes the task's instructions and anchors (which drawer side, which
-knob, spout direction, cabinet or microwave door). `success(h, data, variant, flags)` is RoboCasa's check;
+knob, spout direction, cabinet or microwave door); `reach(h, qpos, variant)`, for the object tasks, the xy of
+what the arm must reach from that state. `success(h, data, variant, flags)` is RoboCasa's check;
 `flags` carries the latched fixture states (`FLAGS`) that RoboCasa keeps as Python attributes, updated once per
 control step by `update_flags`. `expert(h, data, variant)` returns the waypoints (`tasks.waypoints`) that the
 expert follows from this state (`sim.experts.expert_action`).
@@ -29,6 +30,7 @@ TOUCH_MARGIN_M = 0.003
 InitFn = Callable[[jax.Array, Handles, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
 SuccessFn = Callable[[Handles, object, jax.Array, jax.Array], jax.Array]
 ExpertFn = Callable[[Handles, object, jax.Array], "Waypoints"]  # noqa: F821  (tasks.waypoints.Waypoints)
+ReachFn = Callable[[Handles, jax.Array, jax.Array], jax.Array]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +44,10 @@ class Task:
     init: InitFn
     success: SuccessFn
     expert: ExpertFn
+    # (h, initial qpos, variant) -> world xy [k, 2] of what the arm must reach on the counter (the object it
+    # grasps, the receptacle it places on): the spawn deviation keeps them within ARM_COUNTER_REACH_M of the
+    # mount. None: nothing beyond the anchor's fixture.
+    reach: ReachFn | None = None
 
     def anchor(self, variant: int) -> str:
         return self.anchors[variant if len(self.anchors) > 1 else 0]

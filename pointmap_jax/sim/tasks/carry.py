@@ -70,7 +70,7 @@ class Enclosure:
 
 
 def carry(obj, yaw, half_height, source_top, dest_xy, dest_top, *, retreat=(-0.25, 0.0, 0.15), pitch=0.0,
-          enclosure: Enclosure | None = None):  # fmt: skip
+          enclosure: Enclosure | None = None, approach: tuple[float, float] | None = None):  # fmt: skip
     """Grasp an object at `obj` (its centre, world; `half_height` above its bottom) with the hand at `yaw`
     (fingers down, or tilted towards +x by `pitch`), carry it at a clearance over both supports, lower until its
     bottom is RELEASE_GAP_M over `dest_top` at `dest_xy`, open, and back away by `retreat` (m). source_top /
@@ -78,9 +78,10 @@ def carry(obj, yaw, half_height, source_top, dest_xy, dest_top, *, retreat=(-0.2
     object, so the carry height stays put). With an `enclosure`, the object leaves or enters through its front
     (`_through_front`): out to x = front_x at its lift height, across at the destination's carry height, and in;
     with the enclosure's `place_pitch`, across at the lift height instead, the hand turning to yaw 0 and
-    pitching as it rises in front of the opening, tilting the held object."""
-    approach = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
-    grasp = obj + GRASP_BELOW_CENTRE_M * approach
+    pitching as it rises in front of the opening, tilting the held object. `approach`: (distance m, tolerance m)
+    of the point above the grasp the hand goes to first, along the fingers (default 0.12 m, 1 cm; 5 mm tilted)."""
+    approach_dir = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
+    grasp = obj + GRASP_BELOW_CENTRE_M * approach_dir
     tilted_in = enclosure is not None and enclosure.place_pitch is not None
     if not tilted_in:
         place_pitch, place_yaw, lowest, held = pitch, yaw, half_height, grasp - obj
@@ -99,8 +100,9 @@ def carry(obj, yaw, half_height, source_top, dest_xy, dest_top, *, retreat=(-0.2
     else:
         path = _through_front(enclosure, obj, yaw, pitch, half_height, source_top, dest, dest_top,
                               (place_yaw, place_pitch, lowest, held))  # fmt: skip
+    above, above_tol = (0.12, 0.01 - 0.005 * (pitch > 0)) if approach is None else approach
     points = [
-        (obj - 0.12 * approach, OPEN, yaw, 0.01 - 0.005 * (pitch > 0), 60),
+        (obj - above * approach_dir, OPEN, yaw, above_tol, 60),
         (grasp, OPEN, yaw, 0.005, 40, 0.4 - 0.15 * (pitch > 0)),  # a tilted descent drifts more sideways
         (grasp, CLOSE, yaw, 0.0, 12),
         *[(p, CLOSE, y, 0.02, 60, CARRY_SPEED) for p, y, _ in path],

@@ -73,6 +73,11 @@ def _coffee_press(h, data, variant):
 # its walls mid-pad: the grasp reference sits this far above the mug's origin (the base's top face).
 MUG_GRASP_Z_M = 0.042
 MUG_BOTTOM_M = 0.046  # from the grasp reference down to the base's underside
+# The hand stops above the mug, centred within 3 mm, with the pads' lower edge 1.5 cm over its rim (the rim is
+# 4.8 cm above the grasp reference, the pads reach 5 mm below the TCP), and descends from there: the open fingers
+# clear the 7 cm mug by 5 mm a side, and on the carries' 12 cm straight descent the arm's sag carried the hand up
+# to 9 mm sideways before the pads passed the rim, which tipped the mug over (CoffeeSetupMug, varied kitchens).
+MUG_APPROACH = (0.068, 0.003)  # (m above the grasp reference, tolerance m)
 
 
 def _mug(h, data):
@@ -85,14 +90,16 @@ def _mug(h, data):
 def _coffee_setup_mug(h, data, variant):
     site = jnp.asarray(h.site_rest[h.coffee_receptacle])
     obj, yaw = _mug(h, data)
-    return carry(obj, yaw, MUG_BOTTOM_M, fx.COUNTER_TOP_M, site[:2], site[2], retreat=(-0.30, 0.0, 0.05))
+    return carry(
+        obj, yaw, MUG_BOTTOM_M, fx.COUNTER_TOP_M, site[:2], site[2], retreat=(-0.30, 0.0, 0.05), approach=MUG_APPROACH
+    )
 
 
 def _coffee_serve_mug(h, data, variant):
     site = jnp.asarray(h.site_rest[h.coffee_receptacle])
     obj, yaw = _mug(h, data)
     dest = jnp.stack([jnp.asarray(0.14, jnp.float32), site[1] - 0.25])  # free counter to the machine's right
-    return carry(obj, yaw, MUG_BOTTOM_M, site[2], dest, fx.COUNTER_TOP_M)
+    return carry(obj, yaw, MUG_BOTTOM_M, site[2], dest, fx.COUNTER_TOP_M, approach=MUG_APPROACH)
 
 
 _SERVE = ("pick the mug from under the coffee machine dispenser and place it on the counter",)

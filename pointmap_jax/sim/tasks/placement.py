@@ -60,6 +60,19 @@ def place_target(qpos, h: Handles, category: jax.Array, xy: jax.Array, support_z
     return qpos
 
 
+def qpos_xy(qpos: jax.Array, h: Handles, body: str) -> jax.Array:
+    """World xy [2] of a free body in a qpos (no kinematics: a task's initial state, before any step)."""
+    adr = h.free_bodies[body].qpos
+    return qpos[adr : adr + 2]
+
+
+def target_qpos_xy(qpos: jax.Array, h: Handles, category: jax.Array) -> jax.Array:
+    """World xy [2] of the category's active proxy in a qpos."""
+    proxy = jnp.asarray(h.category_proxy)[category]
+    xys = jnp.stack([qpos_xy(qpos, h, f"obj_{name}") for name in PROXIES])
+    return xys[proxy]
+
+
 def target_geom(h: Handles, category: jax.Array) -> jax.Array:
     return jnp.asarray(h.proxy_geoms)[jnp.asarray(h.category_proxy)[category]]
 

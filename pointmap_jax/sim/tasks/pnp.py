@@ -278,6 +278,15 @@ def _pnp_counter_to_sink(h, data, variant):
     return pick_and_place(h, data, variant, fx.COUNTER_TOP_M, (lo[:2] + hi[:2]) / 2, lo[2])
 
 
+def _reach(*receptacles: str):
+    """Task.reach: the target object and the named receptacles (plate, pan), where the task's init put them."""
+
+    def reach(h, qpos, variant):
+        return jnp.stack([pl.target_qpos_xy(qpos, h, variant), *(pl.qpos_xy(qpos, h, r) for r in receptacles)])
+
+    return reach
+
+
 def _to_receptacle(name, source_top):
     def expert(h, data, variant):
         xy, top = _receptacle(h, data, name)
@@ -286,23 +295,25 @@ def _to_receptacle(name, source_top):
     return expert
 
 
-for name, template, anchor, horizon, init, success, expert in (
+for name, template, anchor, horizon, init, success, expert, reach in (
     ("PnPCounterToCabinet", "pick the {obj} from the counter and place it in the cabinet", "single_cabinet", 500,
-     _counter_to_cab_init, _counter_to_cab_success, _pnp_counter_to_cabinet),
+     _counter_to_cab_init, _counter_to_cab_success, _pnp_counter_to_cabinet, _reach()),
     ("PnPCabinetToCounter", "pick the {obj} from the cabinet and place it on the counter", "single_cabinet", 500,
-     _cab_to_counter_init, _cab_to_counter_success, _pnp_cabinet_to_counter),
+     _cab_to_counter_init, _cab_to_counter_success, _pnp_cabinet_to_counter, _reach()),
     ("PnPCounterToSink", "pick the {obj} from the counter and place it in the sink", "sink", 700,
-     _counter_to_sink_init, _counter_to_sink_success, _pnp_counter_to_sink),
+     _counter_to_sink_init, _counter_to_sink_success, _pnp_counter_to_sink, _reach()),
     ("PnPSinkToCounter", "pick the {obj} from the sink and place it on the plate located on the counter", "sink", 500,
-     _sink_to_counter_init, _sink_to_counter_success, _to_receptacle("plate", fx.SINK_BOTTOM_Z)),
+     _sink_to_counter_init, _sink_to_counter_success, _to_receptacle("plate", fx.SINK_BOTTOM_Z), _reach("plate")),
     ("PnPCounterToMicrowave", "pick the {obj} from the counter and place it in the microwave", "microwave_cavity", 600,
-     _counter_to_microwave_init, _counter_to_microwave_success, _pnp_counter_to_microwave),
+     _counter_to_microwave_init, _counter_to_microwave_success, _pnp_counter_to_microwave, _reach("plate")),
     ("PnPMicrowaveToCounter", "pick the {obj} from the microwave and place it on plate located on the counter",
-     "microwave", 500, _microwave_to_counter_init, _microwave_to_counter_success, _pnp_microwave_to_counter),
+     "microwave", 500, _microwave_to_counter_init, _microwave_to_counter_success, _pnp_microwave_to_counter,
+     _reach("plate")),
     ("PnPCounterToStove", "pick the {obj} from the counter and place it in the pan", "cooktop", 500,
-     _counter_to_stove_init, _counter_to_stove_success, _to_receptacle("pan", fx.COUNTER_TOP_M)),
+     _counter_to_stove_init, _counter_to_stove_success, _to_receptacle("pan", fx.COUNTER_TOP_M), _reach("pan")),
     ("PnPStoveToCounter", "pick the {obj} from the pan and place it on the plate", "cooktop", 500,
-     _stove_to_counter_init, _stove_to_counter_success, _to_receptacle("plate", PAN_FLOOR_Z)),
+     _stove_to_counter_init, _stove_to_counter_success, _to_receptacle("plate", PAN_FLOOR_Z), _reach("plate")),
 ):  # fmt: skip
     register(Task(name=name, category="Pick-and-place", family="kitchen_objects", instructions=_instructions(template),
-                  anchors=(anchor,), horizon=horizon, init=init, success=success, expert=expert))  # fmt: skip
+                  anchors=(anchor,), horizon=horizon, init=init, success=success, expert=expert,
+                  reach=reach))  # fmt: skip
