@@ -204,7 +204,7 @@ def gpu_drawers_varied_seed43() -> Study:
 
     Result (one H100, 9eee57b, 779 s of stages; results/studies/gpu_drawers_varied_seed43): RGB 75.0% at fixed
     cameras against 71.7% blind (seed 42: 81.7 / 75.0), EE pointmap 66.7% against 0.0% (seed 42: 76.7 / 0.0);
-    neither arm loses at `low`, and the seeds disagree beyond it (docs/studies.md).
+    neither arm loses more than 3.4 points at `low`, and the seeds disagree beyond it (docs/studies.md).
     """
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 43))) for arm in base.arms)
