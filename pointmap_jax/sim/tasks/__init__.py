@@ -5,8 +5,8 @@ One file per RoboCasa task file (kitchen_doors, kitchen_drawer, kitchen_microwav
 kitchen_coffee, ...); each registers its tasks here on import, each task with its expert beside it. `h` is the
 kitchen's `sim.handles.Handles`. A task's `init(key, h, qpos)` returns (qpos with the task's fixture state,
 variant, fixture flags): the variant indexes the task's instructions and anchors (which drawer side, which
-knob, spout direction, cabinet or microwave door); `reach(h, qpos, variant)`, for the object tasks, the xy of
-what the arm must reach from that state. `success(h, data, variant, flags)` is RoboCasa's check;
+knob, spout direction, cabinet or microwave door); `reach(h, qpos, variant)`, for the pick-and-place tasks, the
+xy of what the arm must reach from that state. `success(h, data, variant, flags)` is RoboCasa's check;
 `flags` carries the latched fixture states (`FLAGS`) that RoboCasa keeps as Python attributes, updated once per
 control step by `update_flags`. `expert(h, data, variant)` returns the waypoints (`tasks.waypoints`) that the
 expert follows from this state (`sim.experts.expert_action`).

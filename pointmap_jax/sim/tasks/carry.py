@@ -78,8 +78,8 @@ def carry(obj, yaw, half_height, source_top, dest_xy, dest_top, *, retreat=(-0.2
     object, so the carry height stays put). With an `enclosure`, the object leaves or enters through its front
     (`_through_front`): out to x = front_x at its lift height, across at the destination's carry height, and in;
     with the enclosure's `place_pitch`, across at the lift height instead, the hand turning to yaw 0 and
-    pitching as it rises in front of the opening, tilting the held object. `approach`: (distance m, tolerance m)
-    of the point above the grasp the hand goes to first, along the fingers (default 0.12 m, 1 cm; 5 mm tilted)."""
+    pitching as it rises in front of the opening, tilting the held object. `approach`: (distance m back from `obj`
+    along the fingers, tolerance m) of the point the hand goes to first (default 0.12 m, 1 cm; 5 mm tilted)."""
     approach_dir = hand_rotation(pitch, yaw)[:, 2]  # the direction the fingers point along
     grasp = obj + GRASP_BELOW_CENTRE_M * approach_dir
     tilted_in = enclosure is not None and enclosure.place_pitch is not None
