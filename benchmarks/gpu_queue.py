@@ -58,6 +58,7 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     """The queue in order. `dry` gives every command tiny sizes (a CPU smoke run of the whole queue)."""
     study_out, drawers_out = str(state / "study"), str(state / "study_drawers")
     drawers_seed_out = str(state / "study_drawers_seed43")
+    drawers_seed44_out = str(state / "study_drawers_seed44")
     if dry:
         return [
             Stage("sim", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
@@ -74,6 +75,8 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                   30, resumable=True),
             Stage("study_drawers_seed43", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed43", "--dry", "--out",
                                            drawers_seed_out), 30, resumable=True),
+            Stage("study_drawers_seed44", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed44", "--dry", "--out",
+                                           drawers_seed44_out), 30, resumable=True),
             Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--dry", "--out", study_out), 30,
                   resumable=True),
         ]  # fmt: skip
@@ -107,6 +110,9 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         # the same arms from a second training seed: their spread between seeds
         Stage("study_drawers_seed43", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed43", "--out",
                                        drawers_seed_out), 90, resumable=True),
+        # and a third seed, so that the spread is measured from three runs rather than two
+        Stage("study_drawers_seed44", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed44", "--out",
+                                       drawers_seed44_out), 90, resumable=True),
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
         experts[2],
         Stage("collect_h50", ("benchmarks.collect_bench", "--episodes-per-task", "50", "--out",

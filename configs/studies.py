@@ -209,3 +209,18 @@ def gpu_drawers_varied_seed43() -> Study:
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 43))) for arm in base.arms)
     return dataclasses.replace(base, name="gpu_drawers_varied_seed43", arms=arms)
+
+
+@register
+def gpu_drawers_varied_seed44() -> Study:
+    """`gpu_drawers_varied` with both arms trained from a third seed (44), on the same demos and evaluated on the
+    same scenes with the same policy noise as seeds 42 and 43: with three seeds, an arm's spread between training
+    seeds is measured rather than guessed from two.
+
+    Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed44 --out runs/gpu_drawers_varied_seed44
+    --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after the seed-43 study).
+    Hardware: one H100 80 GB or H200; about 830 s of stages, as `gpu_drawers_varied`.
+    """
+    base = gpu_drawers_varied()
+    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 44))) for arm in base.arms)
+    return dataclasses.replace(base, name="gpu_drawers_varied_seed44", arms=arms)

@@ -72,6 +72,9 @@ else
   export PYTHONPATH="$SITE:$PWD${PYTHONPATH:+:$PYTHONPATH}"
 fi
 export PYTHONUNBUFFERED=1
+# The sender vouches for the commit: the copied tree may hold a stale .git that would name another commit (or
+# "+dirty", and the records would be refused), so git is kept out of benchmarks/record.py's way
+if [ -n "${POINTMAP_COMMIT:-}" ]; then export GIT_DIR=/nonexistent; fi
 # One compilation cache for every stage and call on this machine: a stage run again loads its programs.
 export POINTMAP_CACHE=${POINTMAP_CACHE:-/tmp/pointmap_cache}
 # JAX takes 75% of the GPU's memory by default; the full-size pi0.5 + pointmap training step at batch 32 needs
