@@ -219,7 +219,11 @@ def gpu_drawers_varied_seed44() -> Study:
 
     Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed44 --out runs/gpu_drawers_varied_seed44
     --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after the seed-43 study).
-    Hardware: one H100 80 GB or H200; about 830 s of stages, as `gpu_drawers_varied`.
+    Hardware: one H100 80 GB or H200; 830-1,230 s of stages, as `gpu_drawers_varied`.
+
+    Result (one H100, 80dd0c3, 1,225 s of stages in three calls; results/studies/gpu_drawers_varied_seed44): RGB
+    80.0% at fixed cameras against 73.3% blind, EE pointmap 71.7% against 0.0%; pooled over seeds 42-44, RGB 78.9%
+    -> 75.6% at `low`, the pointmap arm 71.7% -> 73.3% at `low` and 65.0% at `extreme` (docs/studies.md).
     """
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 44))) for arm in base.arms)
