@@ -614,7 +614,7 @@ def test_a_batch_spread_over_two_devices_matches_one_env_at_a_time(env, fns):
     state, obs = reset_observe(*jax.device_put((keys, tasks), batch))
     assert state.data.qpos.sharding.is_equivalent_to(batch, 2) and len(obs["depth"]["wrist"].devices()) == 2
     for i in range(2):
-        alone = reset(keys[i], tasks[i])
+        alone = reset(keys[i], int(tasks[i]))  # a Python int, as every other test passes: the same compiled reset
         alone_obs = observe(alone)
         assert np.array_equal(state.data.qpos[i], alone.data.qpos)
         for cam in rig.CAMERAS:

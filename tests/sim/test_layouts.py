@@ -26,11 +26,27 @@ def env():
     return make_env(TASKS, image_size=SIZE, layouts="seen", spawn_deviation_m=ROBOCASA365_SPAWN_DEVIATION_M)
 
 
+def _draws(env, keys, tasks):
+    """The episodes' initial scene parameters (EnvState without `data`) and qpos [B, nq], through one jitted,
+    batched reset. Dropping the reset's kinematics lets XLA compile them away: these tests read the draws, and
+    the render test recomputes the poses from qpos."""
+
+    def draw(key, task):
+        state = env.reset(key, task)
+        return state.replace(data=None), state.data.qpos
+
+    return jax.jit(jax.vmap(draw))(keys, tasks)
+
+
 @pytest.fixture(scope="module")
-def states(env):
-    """48 episodes' initial states, 16 per task (a batch through one jitted reset)."""
-    keys = jax.random.split(jax.random.key(7), 48)
-    return jax.jit(jax.vmap(env.reset))(keys, jnp.arange(48, dtype=jnp.int32) % len(TASKS))
+def drawn(env):
+    """48 episodes, 16 per task: (states without `data`, qpos)."""
+    return _draws(env, jax.random.split(jax.random.key(7), 48), jnp.arange(48, dtype=jnp.int32) % len(TASKS))
+
+
+@pytest.fixture(scope="module")
+def states(drawn):
+    return drawn[0]
 
 
 def _episode(states, i):
@@ -107,11 +123,25 @@ def test_spawn_deviation_keeps_the_double_cabinets_hinges_within_the_arms_reach(
     assert kitchen.KitchenLayout().along_reach("sink") == np.inf  # elsewhere RoboCasa365's range applies
 
 
-def test_a_varied_layout_renders_as_mujoco_and_re_renders_from_its_record(env, states, monkeypatch):
+def _from_record(env, episode, qpos, posed: bool):
+    """jit: an episode's state rebuilt from its draws and qpos (`state_from_record`), posed from qpos if `posed`,
+    and its MJX model. (Op by op, the record's data and the episode's model fields cost hundreds of small
+    compiles; unposed, XLA drops the data and keeps the model's fields.)"""
+
+    def rebuild(s, q):
+        state = env.state_from_record(s.task, s.variant, s.mount_pos, s.palette, s.camera_poses, q, layout=s.layout)
+        state = env.pose_from_qpos(state) if posed else state.replace(data=None)
+        return state, env.model(state)
+
+    return jax.jit(rebuild)(episode, qpos)
+
+
+def test_a_varied_layout_renders_as_mujoco_and_re_renders_from_its_record(env, drawn, monkeypatch):
     monkeypatch.setattr(rerender, "RENDER_BATCH", 2)  # one step to render: a small program compiles sooner
+    states, initial_qpos = drawn
     # an OpenDrawer episode: the wrist camera looks down at the drawer, whose width and place the layout sets
     i = next(i for i in range(len(states.task)) if env.tasks[int(states.task[i])] == "OpenDrawer")
-    state = env.pose_from_qpos(_episode(states, i))
+    state, episode_model = _from_record(env, _episode(states, i), initial_qpos[i], posed=True)
     model, data = env.to_mujoco(state)
     ref_depth, ref_ids = depth_and_geom_ids(model, data, "panda_wrist", SIZE, SIZE)
     scene = {
@@ -128,12 +158,13 @@ def test_a_varied_layout_renders_as_mujoco_and_re_renders_from_its_record(env, s
     err = np.abs(depth - ref_depth)[both]
     assert np.median(err) < 2e-3 and (err < 0.01).mean() >= 0.95  # the stored depth is in whole millimetres
     # the record rebuilds the episode's own kitchen: its layout and placement, not the default layout's
-    rebuilt = scene_env(scene).state_from_record(0, scene["variant"], scene["mount_pos"], scene["palette"],
-                                                 state.camera_poses, qpos[0], layout=scene["layout"])  # fmt: skip
-    for a, b in zip(jax.tree.leaves(scene_env(scene).model(rebuilt)), jax.tree.leaves(env.model(state)), strict=True):
+    stored_env = scene_env(scene)
+    record = state.replace(task=jnp.zeros((), jnp.int32), data=None)  # the scene's parameters, as stored
+    _, rebuilt_model = _from_record(stored_env, record, qpos[0], posed=False)
+    for a, b in zip(jax.tree.leaves(rebuilt_model), jax.tree.leaves(episode_model), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    default = make_env("OpenDrawer", image_size=SIZE).model(rebuilt)
-    assert not np.array_equal(np.asarray(default.geom_pos), np.asarray(env.model(state).geom_pos))
+    _, default = _from_record(make_env("OpenDrawer", image_size=SIZE), record, qpos[0], posed=False)
+    assert not np.array_equal(np.asarray(default.geom_pos), np.asarray(episode_model.geom_pos))
 
 
 OBJECT_TASKS = ("PnPCounterToSink", "PnPStoveToCounter")
@@ -145,8 +176,8 @@ def test_spawn_deviation_keeps_the_objects_within_the_arms_reach():
     where they are ARM_COUNTER_REACH_M away; it stays within the deviation's range, and still varies."""
     env = make_env(OBJECT_TASKS, image_size=SIZE, layouts="seen", spawn_deviation_m=ROBOCASA365_SPAWN_DEVIATION_M)
     keys = jax.random.split(jax.random.key(7), 64)
-    states = jax.jit(jax.vmap(env.reset))(keys, jnp.arange(64, dtype=jnp.int32) % len(OBJECT_TASKS))
-    qpos, mount = np.asarray(states.data.qpos), np.asarray(states.mount_pos)
+    states, qpos = _draws(env, keys, jnp.arange(64, dtype=jnp.int32) % len(OBJECT_TASKS))
+    qpos, mount = np.asarray(qpos), np.asarray(states.mount_pos)
     h = env.handles
 
     def xy(i, body):
