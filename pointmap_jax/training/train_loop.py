@@ -259,8 +259,8 @@ def _train(config: TrainConfig, run_dir: pathlib.Path, resume: bool, tracker: tr
             loss, grad_norm = float(info["loss"]), float(info["grad_norm"])
             if not (math.isfinite(loss) and math.isfinite(grad_norm)):
                 checkpointer.close()
-                raise TrainingError(
-                    f"Non-finite {'loss' if not math.isfinite(loss) else 'gradient norm'} at step {step} "
+                raise TrainingError(  # steps counted from 1, as the logs and the checkpoints count them
+                    f"Non-finite {'loss' if not math.isfinite(loss) else 'gradient norm'} at step {step + 1} "
                     f"(loss {loss}, grad norm {grad_norm}); stopped. The last good checkpoint in {run_dir} is "
                     f"step {checkpointer.latest_step()}. Check the norm stats (near-constant dims) and the LR."
                 )

@@ -13,6 +13,7 @@ import pytest
 
 import configs
 from pointmap_jax.models import openpi_io
+from pointmap_jax.models import params as P
 from pointmap_jax.training import cli, train_loop
 from pointmap_jax.training.checkpoints import read_assets
 from pointmap_jax.training.config import DataConfig
@@ -102,20 +103,28 @@ def test_existing_run_needs_resume_or_overwrite(uninterrupted):
         train(_debug(base, resume=True, overwrite=True))
 
 
-def test_non_finite_loss_stops_naming_the_step(tmp_path):
-    """Read every step or only every 5, the error names the same (first) bad step."""
-    bad = configs.get_config("debug")
-    named = []
+def test_non_finite_loss_stops_naming_the_step(tmp_path, monkeypatch):
+    """An inf weight makes the first step's loss non-finite: read every step or only every 5, the error names
+    step 1. (The fault is injected after the initial weights load, so the step compiled is `debug`'s own, which
+    the other tests of this module compile: a diverging learning rate would be a constant of another program.)"""
+    load = train_loop.load_initial_weights
+
+    def poisoned(model, weights):
+        summary = load(model, weights)
+        kernel = model.action_out_proj.kernel
+        P.set_param_value(kernel, P.param_value(kernel).at[0, 0].set(np.inf))
+        return summary
+
+    monkeypatch.setattr(train_loop, "load_initial_weights", poisoned)
+    debug = configs.get_config("debug")
     for interval in (1, 5):
         config = _debug(
             tmp_path / str(interval),
-            schedule=dataclasses.replace(bad.schedule, peak_lr=1e30, decay_lr=1e30),
-            logging=dataclasses.replace(bad.logging, save_camera_views=False, log_interval=interval),
+            logging=dataclasses.replace(debug.logging, save_camera_views=False, log_interval=interval),
         )
         with pytest.raises(TrainingError, match=r"Non-finite .* at step \d+") as error:
             train(config)
-        named.append(re.search(r"at step (\d+)", str(error.value)).group(1))
-    assert named[0] == named[1], named
+        assert re.search(r"at step (\d+)", str(error.value)).group(1) == "1", str(error.value)
 
 
 def test_metrics_are_read_at_log_intervals_and_checkpoints_only(tmp_path, monkeypatch):
