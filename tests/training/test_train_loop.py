@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import configs
+from pointmap_jax.data.loader import Loader
 from pointmap_jax.models import openpi_io
-from pointmap_jax.models import params as P
 from pointmap_jax.training import cli, train_loop
 from pointmap_jax.training.checkpoints import read_assets
 from pointmap_jax.training.config import DataConfig
@@ -104,18 +104,17 @@ def test_existing_run_needs_resume_or_overwrite(uninterrupted):
 
 
 def test_non_finite_loss_stops_naming_the_step(tmp_path, monkeypatch):
-    """An inf weight makes the first step's loss non-finite: read every step or only every 5, the error names
-    step 1. (The fault is injected after the initial weights load, so the step compiled is `debug`'s own, which
-    the other tests of this module compile: a diverging learning rate would be a constant of another program.)"""
-    load = train_loop.load_initial_weights
+    """The third step's batch carries inf actions, so its loss is the first non-finite one: read every step or
+    only every 5 (steps 1-5 in one transfer), the error names step 3. (The fault is in the data the loader
+    yields, so the run compiles `debug`'s own step, which the other tests of this module compile: a diverging
+    learning rate would be a constant of another program.)"""
+    iterate = Loader.iterate
 
-    def poisoned(model, weights):
-        summary = load(model, weights)
-        kernel = model.action_out_proj.kernel
-        P.set_param_value(kernel, P.param_value(kernel).at[0, 0].set(np.inf))
-        return summary
+    def corrupted(self, start_step, end_step, **kwargs):
+        for step, batch in enumerate(iterate(self, start_step, end_step, **kwargs), start_step):
+            yield {**batch, "actions": np.full_like(batch["actions"], np.inf)} if step == 2 else batch
 
-    monkeypatch.setattr(train_loop, "load_initial_weights", poisoned)
+    monkeypatch.setattr(Loader, "iterate", corrupted)
     debug = configs.get_config("debug")
     for interval in (1, 5):
         config = _debug(
@@ -124,7 +123,7 @@ def test_non_finite_loss_stops_naming_the_step(tmp_path, monkeypatch):
         )
         with pytest.raises(TrainingError, match=r"Non-finite .* at step \d+") as error:
             train(config)
-        assert re.search(r"at step (\d+)", str(error.value)).group(1) == "1", str(error.value)
+        assert re.search(r"at step (\d+)", str(error.value)).group(1) == "3", str(error.value)
 
 
 def test_metrics_are_read_at_log_intervals_and_checkpoints_only(tmp_path, monkeypatch):
