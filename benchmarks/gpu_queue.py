@@ -59,6 +59,7 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
     study_out, drawers_out = str(state / "study"), str(state / "study_drawers")
     drawers_seed_out = str(state / "study_drawers_seed43")
     drawers_seed44_out = str(state / "study_drawers_seed44")
+    drawers_seed45_out = str(state / "study_drawers_seed45")
     if dry:
         return [
             Stage("sim", ("benchmarks.sim_bench", "--batch", "2", "--steps", "1", "--repeats", "1",
@@ -77,6 +78,8 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                            drawers_seed_out), 30, resumable=True),
             Stage("study_drawers_seed44", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed44", "--dry", "--out",
                                            drawers_seed44_out), 30, resumable=True),
+            Stage("study_drawers_seed45", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed45", "--dry", "--out",
+                                           drawers_seed45_out), 30, resumable=True),
             Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--dry", "--out", study_out), 30,
                   resumable=True),
         ]  # fmt: skip
@@ -98,6 +101,10 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
                                 "--renderer", "jax", "mjwarp"), 200, requires="warp"),
         Stage("model", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown", "--attention",
                         "cudnn", "--repeats", "5"), 200),
+        # the pointmap kind's train step alone in its process: after the `none` kind in the same process, its
+        # 20.5 GiB temp buffer did not fit the allocator (model_bench records what XLA planned for the step)
+        Stage("model_pointmap", ("benchmarks.model_bench", "--geometry", "pointmap", "--attention", "cudnn",
+                                 "--repeats", "5"), 200),
         # the batch-1 latency with the default (einsum) attention, to set beside the cuDNN stage's from the same machine
         Stage("model_einsum", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown",
                                "--skip-train", "--repeats", "5"), 120),
@@ -113,6 +120,9 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         # and a third seed, so that the spread is measured from three runs rather than two
         Stage("study_drawers_seed44", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed44", "--out",
                                        drawers_seed44_out), 90, resumable=True),
+        # a fourth seed: the pooled camera-shift comparison over four training runs per arm
+        Stage("study_drawers_seed45", ("pointmap_jax.tools.study", "gpu_drawers_varied_seed45", "--out",
+                                       drawers_seed45_out), 90, resumable=True),
         Stage("study", ("pointmap_jax.tools.study", "gpu_doors_drawers", "--out", study_out), 90, resumable=True),
         experts[2],
         Stage("collect_h50", ("benchmarks.collect_bench", "--episodes-per-task", "50", "--out",

@@ -129,7 +129,11 @@ def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, pea
         holder["state"], metrics = step(holder["state"], obs, actions, rng)
         return metrics["loss"]
 
-    timing = time_fn(run, warmup=2, repeats=repeats)
+    try:
+        timing = time_fn(run, warmup=2, repeats=repeats)
+    except Exception as err:  # an OOM at this batch is a result to record, with what XLA planned for the step
+        return {"batch": batch, "error": f"{type(err).__name__}: {str(err)[:500]}", "step_memory_bytes": step_bytes,
+                "device_memory_bytes": (jax.devices()[0].memory_stats() or {}).get("bytes_limit")}  # fmt: skip
     model_flops = flops.train_step_flops(config, batch) if _analytic(config) else None
     achieved = None if model_flops is None else model_flops / timing["median_s"]
     memory = jax.devices()[0].memory_stats() or {}
@@ -194,12 +198,18 @@ def main() -> None:
         if not args.skip_train:
             try:
                 row["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
-            except Exception as err:  # an OOM at this batch is a result to record, not a crash
+            except Exception as err:  # a failure to compile at this batch is a result to record, not a crash
                 row["train_step"] = {"batch": args.batch, "error": f"{type(err).__name__}: {str(err)[:500]}"}
-                print(f"[{kind}] train step failed: {row['train_step']['error']}", flush=True)
+            t = row["train_step"]
+            if "error" in t:
+                planned = (
+                    ""
+                    if t.get("step_memory_bytes") is None
+                    else f" (step planned {t['step_memory_bytes'] / 2**30:.1f} GiB)"
+                )
+                print(f"[{kind}] train step failed{planned}: {t['error']}", flush=True)
                 gc.collect()  # the failed attempt's buffers go with its traceback
             else:
-                t = row["train_step"]
                 mfu = "" if t["mfu"] is None else f", {t['tflops_per_s']:.0f} TFLOP/s, MFU {100 * t['mfu']:.1f}%"
                 print(f"[{kind}] train step batch {args.batch}: {t['median_s'] * 1e3:.1f} ms, "
                       f"{t['samples_per_s']:.1f} samples/s{mfu}, step memory "

@@ -228,3 +228,17 @@ def gpu_drawers_varied_seed44() -> Study:
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 44))) for arm in base.arms)
     return dataclasses.replace(base, name="gpu_drawers_varied_seed44", arms=arms)
+
+
+@register
+def gpu_drawers_varied_seed45() -> Study:
+    """`gpu_drawers_varied` with both arms trained from a fourth seed (45), on the same demos and evaluated on the
+    same scenes with the same policy noise as seeds 42-44: the pooled comparison over four training seeds.
+
+    Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed45 --out runs/gpu_drawers_varied_seed45
+    --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after the seed-44 study).
+    Hardware: one H100 80 GB or H200; 830-1,230 s of stages, as `gpu_drawers_varied`.
+    """
+    base = gpu_drawers_varied()
+    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 45))) for arm in base.arms)
+    return dataclasses.replace(base, name="gpu_drawers_varied_seed45", arms=arms)
