@@ -99,12 +99,12 @@ def stages(state: pathlib.Path, dry: bool) -> list[Stage]:
         # issue T: the JAX ray caster and MuJoCo Warp on the same states (once warp-lang's parts are staged)
         Stage("sim_renderers", ("benchmarks.sim_bench", "--batch", "256", "2048", "--steps", "5", "--repeats", "3",
                                 "--renderer", "jax", "mjwarp"), 200, requires="warp"),
-        Stage("model", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown", "--attention",
-                        "cudnn", "--repeats", "5"), 200),
-        # the pointmap kind's train step alone in its process: after the `none` kind in the same process, its
-        # 20.5 GiB temp buffer did not fit the allocator (model_bench records what XLA planned for the step)
-        Stage("model_pointmap", ("benchmarks.model_bench", "--geometry", "pointmap", "--attention", "cudnn",
-                                 "--repeats", "5"), 200),
+        Stage("model", ("benchmarks.model_bench", "--geometry", "none", "--breakdown", "--attention", "cudnn",
+                        "--repeats", "5"), 150),
+        # the pointmap kind in a process of its own: XLA plans 63.4 GiB for its train step at batch 32 (H200), under
+        # the H100's 75.6 GiB, but run after the `none` kind in one process it found no 20.5 GiB block free
+        Stage("model_pointmap", ("benchmarks.model_bench", "--geometry", "pointmap", "--breakdown", "--attention",
+                                 "cudnn", "--repeats", "5"), 150),
         # the batch-1 latency with the default (einsum) attention, to set beside the cuDNN stage's from the same machine
         Stage("model_einsum", ("benchmarks.model_bench", "--geometry", "none", "pointmap", "--breakdown",
                                "--skip-train", "--repeats", "5"), 120),

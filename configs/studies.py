@@ -237,7 +237,11 @@ def gpu_drawers_varied_seed45() -> Study:
 
     Command: `python -m pointmap_jax.tools.study gpu_drawers_varied_seed45 --out runs/gpu_drawers_varied_seed45
     --budget-s 540`, repeated until it exits 0 (`scripts/gpu_run.sh` runs it after the seed-44 study).
-    Hardware: one H100 80 GB or H200; 830-1,230 s of stages, as `gpu_drawers_varied`.
+    Hardware: one H100 80 GB or H200; 830-1,280 s of stages, as `gpu_drawers_varied`.
+
+    Result (one H200, 5df628e, 1,278 s of stages in three calls; results/studies/gpu_drawers_varied_seed45): RGB
+    78.3% at fixed cameras against 81.7% blind, EE pointmap 73.3% against 0.0%; pooled over seeds 42-45, RGB 78.8%
+    -> 76.7% at `low`, the pointmap arm 72.1% -> 73.8% at `low` and 67.1% at `extreme` (docs/studies.md).
     """
     base = gpu_drawers_varied()
     arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 45))) for arm in base.arms)
