@@ -4,12 +4,16 @@
 # stages (benchmarks/gpu_queue.py). Send the same command again to the warm machine and it continues where it
 # stopped; every stage's records come back packed in $OUT/gpu_records.tar.gz.
 #
-#   bash scripts/wheelhouse.sh                          # here, once: the wheels into .whl (git-ignored)
+#   bash scripts/wheelhouse.sh                          # here, once: the wheels into .whl and .whl_big (git-ignored)
+#   bash scripts/gpu_run.sh --stage-wheels              # carrying .whl_big: put the largest wheels on the machine, exit
 #   POINTMAP_COMMIT=$(git rev-parse --short HEAD) bash scripts/gpu_run.sh [--budget-s 540] [--only STAGE ...]
 #   bash scripts/gpu_run.sh --dry                       # any machine, the CPU included: the queue at tiny sizes
 #   bash scripts/gpu_run.sh --stage-warp                # carrying .warp/partK: stage one part of warp-lang, exit
 #
-# warp-lang (MuJoCo Warp, the `sim_renderers` stage) is too large for one call: `wheelhouse.sh` splits it into
+# The repository's tree and every wheel are more than one call carries: the wheels over 8 MiB are in .whl_big,
+# staged on the machine's disk by a `--stage-wheels` call (carrying .whl_big) before the first queue call (carrying
+# .whl); a call that carries both installs them at once. warp-lang (MuJoCo Warp, the `sim_renderers` stage) is too
+# large for one call: `wheelhouse.sh` splits it into
 # .warp/part0, part1, ...; send one `--stage-warp` call per part to the same warm machine (each carries that
 # part alone), then the usual call carrying .whl joins the parts, checks the wheel's checksum and installs it.
 #
@@ -18,14 +22,34 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 
 STAGE_ONLY=0
+STAGE_WHEELS=0
 args=()
 for arg in "$@"; do
-  if [ "$arg" = "--stage-warp" ]; then STAGE_ONLY=1; else args+=("$arg"); fi
+  case "$arg" in
+    --stage-warp) STAGE_ONLY=1 ;;
+    --stage-wheels) STAGE_WHEELS=1 ;;
+    *) args+=("$arg") ;;
+  esac
 done
 set -- "${args[@]+"${args[@]}"}"
 
 SITE=/tmp/pointmap_site
 WARP_STAGE=/tmp/pointmap_warp
+WHEEL_STAGE=/tmp/pointmap_wheels
+# Copies the carried wheels (.whl, .whl_big, whichever this call carries) to this machine's disk, where they wait
+# for the call that has them all.
+stage_wheels() {
+  mkdir -p "$WHEEL_STAGE"
+  for dir in .whl .whl_big; do
+    if ls "$dir"/*.whl >/dev/null 2>&1; then cp "$dir"/*.whl "$WHEEL_STAGE"/; fi
+  done
+  if [ -f .whl/MANIFEST ]; then cp .whl/MANIFEST "$WHEEL_STAGE"/; fi
+}
+if [ "$STAGE_WHEELS" -eq 1 ]; then
+  stage_wheels
+  echo "gpu_run: $(ls "$WHEEL_STAGE"/*.whl 2>/dev/null | wc -l) wheels staged in $WHEEL_STAGE"
+  exit 0
+fi
 # Copies the carried warp-lang parts to this machine's disk; once every part is there, joins, checks and installs
 # the wheel into SITE. Prints how many parts it holds.
 stage_warp() {
@@ -60,12 +84,19 @@ else
   PY=python3
   # the wheels once per machine: a second call to the same warm machine finds them installed
   if [ ! -f "$SITE/.installed" ]; then
-    if ! ls .whl/*.whl >/dev/null 2>&1; then
+    stage_wheels
+    if [ ! -f "$WHEEL_STAGE/MANIFEST" ]; then
       echo "gpu_run: no wheels in .whl/; run 'bash scripts/wheelhouse.sh' here and carry .whl" >&2
       exit 2
     fi
+    missing=$(while read -r wheel; do [ -f "$WHEEL_STAGE/$wheel" ] || echo "$wheel"; done < "$WHEEL_STAGE/MANIFEST")
+    if [ -n "$missing" ]; then
+      echo "gpu_run: wheels missing: $(echo $missing | tr ' ' ',');" \
+        "send 'bash scripts/gpu_run.sh --stage-wheels' carrying .whl_big first, or carry .whl and .whl_big" >&2
+      exit 2
+    fi
     python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target "$SITE" \
-      .whl/*.whl || exit 2
+      "$WHEEL_STAGE"/*.whl || exit 2
     touch "$SITE/.installed"
   fi
   stage_warp

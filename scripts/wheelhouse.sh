@@ -3,9 +3,10 @@
 # NumPy, SciPy and Pillow installed but no package registry: flax, optax, orbax, MuJoCo + MJX, TFDS and their
 # pure dependencies, at the versions of requirements.lock, for CPython 3.12 on x86-64 Linux.
 #
-#   bash scripts/wheelhouse.sh [DIR]          # default DIR: .whl (git-ignored)
+#   bash scripts/wheelhouse.sh [DIR]          # default DIR: .whl, and DIR_big for the largest (both git-ignored)
 #   # on the offline machine, from the repo root:
-#   python3 -m pip install --no-index --no-deps --target /tmp/site DIR/*.whl && export PYTHONPATH=/tmp/site:$PWD
+#   python3 -m pip install --no-index --no-deps --target /tmp/site DIR/*.whl DIR_big/*.whl
+#   export PYTHONPATH=/tmp/site:$PWD
 #
 # It also writes warp-lang's wheel (MuJoCo Warp's kernels, renderer="mjwarp"; 149 MB, more than one device call
 # carries) as parts of at most 48 MiB in .warp/part0, .warp/part1, ... (git-ignored), each with the whole
@@ -42,7 +43,14 @@ python3 -m pip wheel --quiet --disable-pip-version-check --no-deps -w "$DIR" "$p
 for wheel in "$DIR"/mujoco_mjx-*.whl; do
   zip -q -d "$wheel" 'mujoco/mjx/test_data/*' || true
 done
-du -sh "$DIR"
+# The wheels over 8 MiB (tensorstore, mujoco-core) go to DIR_big: with the repository's tree, all of them
+# together are more than one device call carries. MANIFEST (in DIR) names every wheel, so the machine can tell
+# which are still missing.
+BIG="${DIR%/}_big"
+rm -rf "$BIG" && mkdir -p "$BIG"
+(cd "$DIR" && ls ./*.whl | sed 's|^\./||') > "$DIR/MANIFEST"
+find "$DIR" -maxdepth 1 -name '*.whl' -size +8M -exec mv {} "$BIG"/ \;
+du -sh "$DIR" "$BIG"
 
 WARP=.warp
 pin=$(grep -i "^warp-lang==" requirements.lock)
