@@ -104,6 +104,11 @@ def _latency_breakdown(config, graphdef, params, obs, repeats: int) -> dict:
     return {"prefix_median_s": prefix_s, "one_step_sample_median_s": one_step_s}
 
 
+def _failure(batch: int, err: Exception, **extra) -> dict:
+    """A train step that could not be measured at `batch`, as the record's row (an OOM is a result, not a crash)."""
+    return {"batch": batch, "error": f"{type(err).__name__}: {str(err)[:500]}", **extra}
+
+
 def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, peak_flops: float) -> dict:
     model = policies.make_model(config, rngs=nnx.Rngs(0))
     graphdef, params = nnx.split(model, nnx.Param)
@@ -131,9 +136,9 @@ def bench_train_step(config: policies.ModelConfig, batch: int, repeats: int, pea
 
     try:
         timing = time_fn(run, warmup=2, repeats=repeats)
-    except Exception as err:  # an OOM at this batch is a result to record, with what XLA planned for the step
-        return {"batch": batch, "error": f"{type(err).__name__}: {str(err)[:500]}", "step_memory_bytes": step_bytes,
-                "device_memory_bytes": (jax.devices()[0].memory_stats() or {}).get("bytes_limit")}  # fmt: skip
+    except Exception as err:  # out of memory while running: the row keeps what XLA planned for the step
+        limit = (jax.devices()[0].memory_stats() or {}).get("bytes_limit")
+        return _failure(batch, err, step_memory_bytes=step_bytes, device_memory_bytes=limit)
     model_flops = flops.train_step_flops(config, batch) if _analytic(config) else None
     achieved = None if model_flops is None else model_flops / timing["median_s"]
     memory = jax.devices()[0].memory_stats() or {}
@@ -198,8 +203,8 @@ def main() -> None:
         if not args.skip_train:
             try:
                 row["train_step"] = bench_train_step(config, args.batch, args.repeats, args.peak_tflops * 1e12)
-            except Exception as err:  # a failure to compile at this batch is a result to record, not a crash
-                row["train_step"] = {"batch": args.batch, "error": f"{type(err).__name__}: {str(err)[:500]}"}
+            except Exception as err:  # it failed to compile at this batch
+                row["train_step"] = _failure(args.batch, err)
             t = row["train_step"]
             if "error" in t:
                 planned = (

@@ -73,6 +73,13 @@ def _steps(steps: int, batch: int) -> tuple[tuple[str, Any], ...]:
     return (("num_train_steps", steps), ("schedule.decay_steps", steps), ("batch_size", batch))
 
 
+def _reseeded(study: Study, seed: int) -> Study:
+    """`study` with every arm trained from `seed` instead of its config's, named `<study>_seed<seed>`: the same
+    demos, evaluation scenes and policy noise, so two such runs differ only by the training seed."""
+    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", seed))) for arm in study.arms)
+    return dataclasses.replace(study, name=f"{study.name}_seed{seed}", arms=arms)
+
+
 @register
 def cpu_drawers() -> Study:
     """CPU micro-study: RGB vs EE-pointmap micro policies on CloseDrawer and OpenDrawer, trained from scratch on 50
@@ -206,9 +213,7 @@ def gpu_drawers_varied_seed43() -> Study:
     cameras against 71.7% blind (seed 42: 81.7 / 75.0), EE pointmap 66.7% against 0.0% (seed 42: 76.7 / 0.0);
     neither arm loses more than 3.4 points at `low`, and the seeds disagree beyond it (docs/studies.md).
     """
-    base = gpu_drawers_varied()
-    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 43))) for arm in base.arms)
-    return dataclasses.replace(base, name="gpu_drawers_varied_seed43", arms=arms)
+    return _reseeded(gpu_drawers_varied(), 43)
 
 
 @register
@@ -225,9 +230,7 @@ def gpu_drawers_varied_seed44() -> Study:
     80.0% at fixed cameras against 73.3% blind, EE pointmap 71.7% against 0.0%; pooled over seeds 42-44, RGB 78.9%
     -> 75.6% at `low`, the pointmap arm 71.7% -> 73.3% at `low` and 65.0% at `extreme` (docs/studies.md).
     """
-    base = gpu_drawers_varied()
-    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 44))) for arm in base.arms)
-    return dataclasses.replace(base, name="gpu_drawers_varied_seed44", arms=arms)
+    return _reseeded(gpu_drawers_varied(), 44)
 
 
 @register
@@ -243,6 +246,4 @@ def gpu_drawers_varied_seed45() -> Study:
     78.3% at fixed cameras against 81.7% blind, EE pointmap 73.3% against 0.0%; pooled over seeds 42-45, RGB 78.8%
     -> 76.7% at `low`, the pointmap arm 72.1% -> 73.8% at `low` and 67.1% at `extreme` (docs/studies.md).
     """
-    base = gpu_drawers_varied()
-    arms = tuple(dataclasses.replace(arm, overrides=(*arm.overrides, ("seed", 45))) for arm in base.arms)
-    return dataclasses.replace(base, name="gpu_drawers_varied_seed45", arms=arms)
+    return _reseeded(gpu_drawers_varied(), 45)
